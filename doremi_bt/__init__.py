@@ -1,0 +1,1 @@
+"""doremi_bt: DoReMi plan monitoring and recovery on py_trees."""

@@ -1,0 +1,171 @@
+"""The ``doremi-bt`` command line: run an episode, render a plan, replay a log, list what exists."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from doremi_bt.dumps import GRAPHVIZ_HINT, graphviz_available, write_tree_dumps
+from doremi_bt.errors import DoremiError
+from doremi_bt.events import read_events
+from doremi_bt.plan import parse_plan
+from doremi_bt.registry import DETECTORS, PLANNERS, STRATEGIES, TASKS
+from doremi_bt.replay import replay_lines
+from doremi_bt.runner import RunSpec, make_task, run
+from doremi_bt.timeline import format_timeline
+
+EXIT_FAILED_EPISODE = 1
+EXIT_BAD_INPUT = 2
+# CLI flag -> task option; only flags the user gives are passed, and the task rejects what it lacks.
+TASK_FLAGS = {"blocks": "blocks", "drop_prob": "drop_prob_per_s", "place_noise_cm": "place_noise_cm", "slip_prob": "slip_prob"}
+
+
+def _value(text: str) -> Any:
+    for convert in (int, float):
+        try:
+            return convert(text)
+        except ValueError:
+            pass
+    return {"true": True, "false": False}.get(text.lower(), text)
+
+
+def _options(pairs: Sequence[str]) -> dict[str, Any]:
+    options = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            raise DoremiError(f"option {pair!r} must look like KEY=VALUE, e.g. max_attempts=5")
+        options[key.strip()] = _value(value.strip())
+    return options
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="doremi-bt", description=__doc__)
+    commands = parser.add_subparsers(dest="command", required=True)
+
+    run_cmd = commands.add_parser("run", help="run one episode and print its timeline")
+    run_cmd.add_argument("task", help="a registered task (see: doremi-bt list)")
+    run_cmd.add_argument("--strategy", default="doremi")
+    run_cmd.add_argument("--seed", type=int, default=0)
+    run_cmd.add_argument("--planner", default="rule", help="rule | script:PLAN.txt | a registered planner[:ARG]")
+    run_cmd.add_argument("--detector", default="oracle", help="oracle | a registered detector[:ARG]")
+    run_cmd.add_argument("--dump-dir", default="out", help="where tree dumps, events.jsonl and record.json go")
+    run_cmd.add_argument("--no-images", action="store_true", help="skip SVG/PNG dumps")
+    run_cmd.add_argument("--json", action="store_true", help="print the episode record as one JSON object last")
+    run_cmd.add_argument("--period", type=float, default=0.2, help="detector period Δt in sim seconds")
+    run_cmd.add_argument("--max-replans", type=int, default=10)
+    run_cmd.add_argument("--time-limit", type=float, default=None, help="seconds of sim time (task default)")
+    run_cmd.add_argument("--gui", action="store_true", help="open the simulator's window")
+    run_cmd.add_argument("--blocks", type=int, help="number of blocks (stack tasks)")
+    run_cmd.add_argument("--drop-prob", type=float, help="probability per second that a held block drops")
+    run_cmd.add_argument("--place-noise-cm", type=float, help="uniform [0, n] cm noise on place positions")
+    run_cmd.add_argument("--slip-prob", type=float, help="chance a symbolic place slips")
+    run_cmd.add_argument("--strategy-option", action="append", default=[], metavar="KEY=VALUE")
+
+    render = commands.add_parser("render", help="compile a plan file and dump its tree")
+    render.add_argument("planfile")
+    render.add_argument("--out", default="out/render")
+    render.add_argument("--strategy", default="doremi")
+    render.add_argument("--task", default="symbolic-stack", help="the task whose skills the plan uses")
+    render.add_argument("--no-images", action="store_true")
+
+    replay = commands.add_parser("replay", help="print the tree as it stood at each logged tick")
+    replay.add_argument("log", help="an events.jsonl written by 'doremi-bt run'")
+    replay.add_argument("--tick", type=int, action="append", help="only these ticks (repeatable)")
+    replay.add_argument("--changes", action="store_true", help="only ticks where a status changed")
+
+    commands.add_parser("list", help="list registered tasks, strategies, detectors and planners")
+    return parser
+
+
+def _run(args: argparse.Namespace) -> int:
+    task_options = {option: getattr(args, flag) for flag, option in TASK_FLAGS.items() if getattr(args, flag) is not None}
+    spec = RunSpec(
+        task=args.task,
+        strategy=args.strategy,
+        seed=args.seed,
+        planner=args.planner,
+        detector=args.detector,
+        task_options=task_options,
+        strategy_options=_options(args.strategy_option),
+        detector_period_s=args.period,
+        max_replans=args.max_replans,
+        time_limit_s=args.time_limit,
+        dump_dir=args.dump_dir,
+        images=not args.no_images,
+        gui=args.gui,
+    )
+    record = run(spec)
+    out = Path(args.dump_dir)
+    print(f"{record.task} · strategy {record.strategy} · seed {record.seed}")
+    for line in format_timeline(read_events(out / "events.jsonl")):
+        print(line)
+    result = "SUCCESS" if record.success else f"FAILURE ({record.failure_reason})"
+    print(
+        f"result: {result} in {record.exec_time_s:.2f} s of sim time; {record.replans} replan(s), "
+        f"{record.detector_queries} detector queries, {len(record.violations)} violation(s)"
+    )
+    if record.reaction_latencies_s:
+        print("reaction latency (world change -> skill aborted): " + ", ".join(f"{x:.2f} s" for x in record.reaction_latencies_s))
+    print(f"dumps and event log: {out}/" + ("" if graphviz_available() or args.no_images else f"  ({GRAPHVIZ_HINT})"))
+    if args.json:
+        keys = ("task", "strategy", "seed", "success", "exec_time_s", "replans", "detector_queries", "violations", "failure_reason")
+        full = record.to_dict()
+        print(json.dumps({**{k: full[k] for k in keys}, **{k: v for k, v in full.items() if k not in keys}}))
+    return 0 if record.success else EXIT_FAILED_EPISODE
+
+
+def _render(args: argparse.Namespace) -> int:
+    path = Path(args.planfile)
+    if not path.is_file():
+        raise DoremiError(f"plan file {args.planfile!r} not found")
+    task = make_task(args.task, {})
+    lines = parse_plan(path.read_text(encoding="utf-8"), task.skills.actions())
+    steps = [line.step for line in lines if line.step is not None]
+    strategy = STRATEGIES.get(args.strategy)(task.skills)
+    root = strategy.root(strategy.plan_tree(steps, start_index=lines[0].index or 1))
+    written = write_tree_dumps(root, args.out, path.stem, images=not args.no_images)
+    print((Path(args.out) / f"{path.stem}.txt").read_text(encoding="utf-8"), end="")
+    print("wrote " + ", ".join(str(p) for p in written))
+    if not graphviz_available() and not args.no_images:
+        print(GRAPHVIZ_HINT)
+    return 0
+
+
+def _replay(args: argparse.Namespace) -> int:
+    path = Path(args.log)
+    if not path.is_file():
+        raise DoremiError(f"event log {args.log!r} not found; 'doremi-bt run' writes one as DUMP_DIR/events.jsonl")
+    for line in replay_lines(read_events(path), ticks=set(args.tick) if args.tick else None, changes_only=args.changes):
+        print(line)
+    return 0
+
+
+def _list() -> int:
+    for title, registry in (("tasks", TASKS), ("strategies", STRATEGIES), ("detectors", DETECTORS), ("planners", PLANNERS)):
+        extra = {"detectors": ["oracle"], "planners": ["rule", "script:PLAN.txt"]}.get(title, [])
+        print(f"{title}: {', '.join(extra + registry.names())}")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        if args.command == "run":
+            return _run(args)
+        if args.command == "render":
+            return _render(args)
+        if args.command == "replay":
+            return _replay(args)
+        return _list()
+    except DoremiError as error:
+        print(f"doremi-bt: error: {error}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,163 @@
+"""Constraint-condition leaves: watch a step's constraints through a detector while its skill runs.
+
+All condition leaves of one step share a ``StepMonitor``, which asks the detector about **all** of
+the step's constraints in one call, at most once per period (Δt, default 0.2 s of sim time), and
+holds the last verdicts between queries.
+
+A condition returns RUNNING while its constraint holds and FAILURE when it is violated, so the
+``Parallel`` above it aborts the skill. Constraints that state what the skill itself achieves
+(``SkillLeaf.achieves()``: "The robot is holding red block" for a pick) are *pending* until they
+first hold, and are checked once more when the skill reports success. Constraints the skill ends
+on purpose (a place releasing its block) stop being watched from that moment.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import py_trees
+from py_trees.common import Status
+
+from doremi_bt.clock import TIME_EPSILON_S, Clock
+from doremi_bt.detector import Detector, Verdict, to_verdicts
+from doremi_bt.errors import DetectorError, DoremiError
+from doremi_bt.facts import parse_fact
+from doremi_bt.plan import Constraint
+
+if TYPE_CHECKING:
+    from doremi_bt.episode import Episode
+    from doremi_bt.skill import SkillLeaf
+
+DEFAULT_PERIOD_S = 0.2
+
+
+@dataclass(frozen=True)
+class Violation:
+    """A constraint the detector found violated: what, when (sim s) and during which step."""
+
+    constraint: str
+    t_s: float
+    step: str
+
+
+class StepMonitor:
+    """Asks the detector about every constraint of one step, in one call, once per period."""
+
+    def __init__(
+        self,
+        constraints: Sequence[Constraint],
+        step_label: str,
+        period_s: float = DEFAULT_PERIOD_S,
+        detector_key: str = "detector",
+    ) -> None:
+        if not period_s > 0:
+            raise DoremiError(f"detector period must be > 0 s, got {period_s!r}")
+        self.constraints = tuple(constraints)
+        self.step_label = step_label
+        self.period_s = period_s
+        self.detector_key = detector_key
+        self.skill: SkillLeaf | None = None
+        self.detector: Detector | None = None
+        self.world: Any = None
+        self.clock: Clock | None = None
+        self.episode: Episode | None = None
+        self.queries = 0
+        self.last_query_s: float | None = None
+        self.verdicts: dict[Constraint, Verdict] = {}
+
+    def bind(self, **kwargs: Any) -> None:
+        detector = kwargs.get(self.detector_key)
+        clock = kwargs.get("clock")
+        if detector is None or clock is None:
+            raise DoremiError(
+                f"constraint monitor of {self.step_label!r} needs setup({self.detector_key}=..., clock=...); "
+                f"got {sorted(kwargs)}"
+            )
+        self.detector, self.clock = detector, clock
+        self.world = kwargs.get("world")
+        self.episode = kwargs.get("episode")
+
+    def verdict(self, constraint: Constraint, *, final: bool = False) -> Verdict:
+        """The latest verdict on ``constraint``, asking the detector if a period has passed.
+
+        ``final`` asks now even within the period (a skill just finished), unless the detector was
+        already asked at this very instant.
+        """
+        if self.clock is None or self.detector is None:
+            raise DoremiError(f"constraint monitor of {self.step_label!r} was ticked before setup()")
+        now = self.clock.now_s
+        last = self.last_query_s
+        due = last is None or now - last >= self.period_s - TIME_EPSILON_S
+        if due or (final and abs(now - last) > TIME_EPSILON_S):  # type: ignore[operator]
+            self._query(now)
+        return self.verdicts[constraint]
+
+    def _query(self, now: float) -> None:
+        assert self.detector is not None
+        observation = self.world.observe() if hasattr(self.world, "observe") else self.world
+        try:
+            answers = self.detector.detect(observation, self.constraints)
+            verdicts = to_verdicts(answers, self.constraints)
+        except DetectorError as error:
+            raise DetectorError(f"{error} (while checking step {self.step_label!r} at t={now:.2f} s)") from error
+        except Exception as error:  # any detector bug becomes a clear, attributable error
+            raise DetectorError(
+                f"detector {type(self.detector).__name__} raised {error!r} while checking step "
+                f"{self.step_label!r} at t={now:.2f} s on {[c.text for c in self.constraints]}"
+            ) from error
+        self.queries += 1
+        self.last_query_s = now
+        self.verdicts = dict(zip(self.constraints, verdicts, strict=True))
+        if self.episode is not None:
+            self.episode.record_query(self.step_label, self.constraints, verdicts, self.detector_key)
+
+    def __repr__(self) -> str:
+        return f"StepMonitor({self.step_label!r}, {len(self.constraints)} constraints, period_s={self.period_s})"
+
+
+class ConstraintCondition(py_trees.behaviour.Behaviour):  # type: ignore[misc]
+    """RUNNING while its constraint holds, FAILURE (and a recorded violation) when it does not."""
+
+    def __init__(self, constraint: Constraint, monitor: StepMonitor, name: str | None = None) -> None:
+        super().__init__(name or f"{constraint.text}?")
+        self.constraint = constraint
+        self.monitor = monitor
+        self.fact = parse_fact(constraint.text)
+        self.pending = False
+        self.violation: Violation | None = None
+
+    def setup(self, **kwargs: Any) -> None:
+        self.monitor.bind(**kwargs)
+
+    def initialise(self) -> None:
+        skill = self.monitor.skill
+        self.pending = skill is not None and self.fact is not None and self.fact in skill.achieves()
+        self.violation = None
+
+    def update(self) -> Status:
+        skill = self.monitor.skill
+        if skill is not None:
+            if skill.status == Status.FAILURE:
+                self.feedback_message = "skill failed by itself"
+                return Status.RUNNING
+            if self.fact is not None and self.fact in skill.ended_facts():
+                self.feedback_message = "ended by the skill"
+                return Status.RUNNING
+        final = skill is not None and skill.status == Status.SUCCESS
+        verdict = self.monitor.verdict(self.constraint, final=final)
+        if verdict.satisfied:
+            self.pending = False
+            self.feedback_message = f"holds: {verdict}"
+            return Status.RUNNING
+        if self.pending and not final:
+            self.feedback_message = f"pending: {verdict}"
+            return Status.RUNNING
+        assert self.monitor.clock is not None
+        self.violation = Violation(self.constraint.text, self.monitor.clock.now_s, self.monitor.step_label)
+        self.feedback_message = f"violated: {verdict}"
+        if self.monitor.episode is not None:
+            context = {c.text: v.satisfied for c, v in self.monitor.verdicts.items()}
+            self.monitor.episode.record_violation(self.violation, context)
+        return Status.FAILURE

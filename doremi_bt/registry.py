@@ -1,0 +1,76 @@
+"""Name registries, the Gymnasium way: ``STRATEGIES.register("doremi", "trees.doremi:DoReMi")``
+stores an entry point that is imported only when first used. Registries also read the
+``doremi_bt.<kind>`` entry-point group of installed packages, so a user's own package adds
+strategies, tasks, detectors or planners without touching this repository."""
+
+from __future__ import annotations
+
+import importlib
+from importlib.metadata import entry_points
+from typing import Any, Generic, TypeVar
+
+from doremi_bt.errors import DoremiError, UnknownNameError
+
+T = TypeVar("T")
+
+
+def load_entry_point(spec: str) -> Any:
+    """Import ``"package.module:attribute"``."""
+    module_name, _, attribute = spec.partition(":")
+    if not module_name or not attribute:
+        raise DoremiError(f"entry point {spec!r} must look like 'package.module:attribute'")
+    module = importlib.import_module(module_name)
+    try:
+        return getattr(module, attribute)
+    except AttributeError:
+        raise DoremiError(f"entry point {spec!r}: module {module_name!r} has no {attribute!r}") from None
+
+
+class Registry(Generic[T]):
+    """Named factories of one kind, loaded lazily."""
+
+    def __init__(self, kind: str, singular: str) -> None:
+        self.kind = kind
+        self.singular = singular
+        self._specs: dict[str, str | T] = {}
+        self._loaded: dict[str, T] = {}
+        self._read_entry_points = False
+
+    def register(self, name: str, entry_point: str | T) -> None:
+        self._specs[name] = entry_point
+        self._loaded.pop(name, None)
+
+    def _discover(self) -> None:
+        if self._read_entry_points:
+            return
+        self._read_entry_points = True
+        for point in entry_points(group=f"doremi_bt.{self.kind}"):
+            self._specs.setdefault(point.name, point.value)
+
+    def names(self) -> list[str]:
+        self._discover()
+        return sorted(self._specs)
+
+    def get(self, name: str) -> T:
+        self._discover()
+        if name in self._loaded:
+            return self._loaded[name]
+        if name not in self._specs:
+            known = ", ".join(self.names()) or "(none registered)"
+            raise UnknownNameError(f"unknown {self.singular} {name!r}; known: {known}")
+        spec = self._specs[name]
+        value: T = load_entry_point(spec) if isinstance(spec, str) else spec
+        self._loaded[name] = value
+        return value
+
+    def __contains__(self, name: object) -> bool:
+        return name in self.names()
+
+    def __repr__(self) -> str:
+        return f"Registry({self.kind!r}: {', '.join(self.names())})"
+
+
+STRATEGIES: Registry[Any] = Registry("strategies", "strategy")
+TASKS: Registry[Any] = Registry("tasks", "task")
+DETECTORS: Registry[Any] = Registry("detectors", "detector")
+PLANNERS: Registry[Any] = Registry("planners", "planner")

@@ -1,0 +1,144 @@
+"""The offline default planner for tabletop tasks: stack in order, and pick-and-place.
+
+It plans only from what a language model would see — the instruction, the history and the
+feedback — never from the simulator. It keeps a belief of where each block rests (all on the
+table at first), applies each step's expected effect, and corrects the belief with the facts the
+feedback states. Constraints follow the paper: a pick keeps "The robot is holding X", a place adds
+"the X is on the Y", and both keep the part of the tower already built.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+from doremi_bt.errors import PlannerError
+from doremi_bt.facts import Fact, parse_fact
+from doremi_bt.plan import Constraint, Feedback, Step
+from doremi_bt.planner import ExecutedStep
+
+TABLE = "table"
+INSTRUCTION_FORMS = (
+    "Stack blocks in the order of brown, red, and green",
+    "Put the red block in the fixture",
+)
+_STACK = re.compile(r"^stack\s+(?:the\s+)?blocks\s+in\s+the\s+order\s+of\s+(.+?)\.?$", re.IGNORECASE)
+_PUT = re.compile(r"^(?:put|place)\s+the\s+(.+?)\s+(?:in|on|into)\s+the\s+(.+?)\.?$", re.IGNORECASE)
+
+
+@dataclass
+class Belief:
+    """Where the planner thinks each block is: ``support[block]`` and what is held."""
+
+    blocks: tuple[str, ...] = ()
+    support: dict[str, str] = field(default_factory=dict)
+    held: str | None = None
+
+    def above(self, obj: str) -> list[str]:
+        return sorted(b for b, s in self.support.items() if s == obj)
+
+    def apply_step(self, step: Step) -> None:
+        if step.skill == "pick" and step.args:
+            self.held = step.args[0]
+            self.support.pop(step.args[0], None)
+        elif step.skill == "place" and len(step.args) == 2:
+            self.held = None
+            self.support[step.args[0]] = step.args[1]
+
+    def apply_fact(self, fact: Fact) -> None:
+        if fact.predicate == "holding":
+            (obj,) = fact.args
+            if fact.negated and self.held == obj:
+                self.held = None
+                self.support[obj] = TABLE
+            elif not fact.negated:
+                self.held = obj
+                self.support.pop(obj, None)
+        elif fact.predicate in ("on", "in"):
+            obj, below = fact.args
+            if fact.negated and self.support.get(obj) == below:
+                self.support[obj] = TABLE
+            elif not fact.negated:
+                self.support[obj] = below
+                if self.held == obj:
+                    self.held = None
+
+
+def parse_instruction(task: str) -> list[tuple[str, str]]:
+    """The goal as (block, support) pairs, bottom up: the stack's base rests on the table."""
+    text = " ".join(task.strip().split())
+    stack = _STACK.match(text)
+    if stack:
+        names = [n.strip() for n in re.split(r",|\band\b", stack.group(1)) if n.strip()]
+        blocks = [n if n.endswith("block") else f"{n} block" for n in names]
+        if len(blocks) < 2 or len(set(blocks)) != len(blocks):
+            raise PlannerError(f"a stack needs two or more different blocks, got {blocks} from {task!r}")
+        return list(zip(blocks[1:], blocks[:-1], strict=True))
+    put = _PUT.match(text)
+    if put:
+        return [(put.group(1).strip(), put.group(2).strip())]
+    raise PlannerError(f"the rule planner cannot read the task {task!r}; it accepts: {'; '.join(INSTRUCTION_FORMS)}")
+
+
+def _sentence(fact: Fact, first: bool) -> Constraint:
+    text = fact.sentence()
+    return Constraint(text[0].upper() + text[1:] if first else text)
+
+
+class RulePlanner:
+    """Plans tabletop tasks step by step from the instruction, history and feedback."""
+
+    def next_step(self, task: str, history: Sequence[ExecutedStep], feedback: Sequence[Feedback]) -> Step | None:
+        goal = parse_instruction(task)
+        belief = self.belief(goal, history, feedback)
+        for level, (obj, below) in enumerate(goal):
+            if belief.support.get(obj) == below:
+                continue
+            built = [Fact("on", g) for g in goal[:level] if belief.support.get(g[0]) == g[1]]
+            blockers = belief.above(obj) + (belief.above(below) if below in belief.blocks else [])
+            if belief.held is not None and (belief.held != obj or blockers):
+                return self._place(belief.held, TABLE, built)
+            if blockers:
+                return self._pick(blockers[0], built)
+            if belief.held == obj:
+                return self._place(obj, below, built)
+            return self._pick(obj, built)
+        return None
+
+    @staticmethod
+    def belief(goal: list[tuple[str, str]], history: Sequence[ExecutedStep], feedback: Sequence[Feedback]) -> Belief:
+        blocks = tuple(sorted({name for pair in goal for name in pair if name.endswith("block")}))
+        belief = Belief(blocks, {b: TABLE for b in blocks})
+        for entry in history:
+            if entry.outcome in ("succeeded", "planned"):
+                belief.apply_step(entry.step)
+            _apply_feedback(belief, entry.feedback)
+        _apply_feedback(belief, feedback)
+        return belief
+
+    @staticmethod
+    def _pick(obj: str, built: list[Fact]) -> Step:
+        facts = [Fact("holding", (obj,)), *built]
+        return Step("pick", (obj,), tuple(_sentence(f, i == 0) for i, f in enumerate(facts)))
+
+    @staticmethod
+    def _place(obj: str, below: str, built: list[Fact]) -> Step:
+        placed = [] if below == TABLE else [Fact("in" if below == "fixture" else "on", (obj, below))]
+        facts = [Fact("holding", (obj,)), *placed, *built]
+        return Step("place", (obj, below), tuple(_sentence(f, i == 0) for i, f in enumerate(facts)))
+
+    def __repr__(self) -> str:
+        return "RulePlanner()"
+
+
+def _apply_feedback(belief: Belief, feedback: Sequence[Feedback]) -> None:
+    for item in feedback:
+        facts = [parse_fact(part) for part in item.text.split(",")]
+        if item.source == "Scene description":
+            # A scene description lists everything the detector judged true: a closed world.
+            belief.support = {b: TABLE for b in belief.blocks}
+            belief.held = None
+        for fact in facts:
+            if fact is not None:
+                belief.apply_fact(fact)

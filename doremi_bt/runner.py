@@ -1,0 +1,169 @@
+"""Run a registered task under a strategy: resolve names, build the episode, write dumps and logs.
+
+``RunSpec`` names everything by string so the CLI, the benchmark and users' scripts share one path:
+
+    record = run(RunSpec(task="symbolic-stack", strategy="doremi", seed=0, dump_dir="out"))
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from doremi_bt.condition import DEFAULT_PERIOD_S
+from doremi_bt.detector import Detector
+from doremi_bt.dumps import write_tree_dumps
+from doremi_bt.episode import Episode, EpisodeLimits, EpisodeRecord
+from doremi_bt.errors import ConfigError, DoremiError
+from doremi_bt.events import EventLog
+from doremi_bt.planner import Planner, ScriptedPlanner
+from doremi_bt.registry import DETECTORS, PLANNERS, STRATEGIES, TASKS
+from doremi_bt.task import Task
+from doremi_bt.tree import EpisodeTree
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """Everything that determines an episode: the same spec gives the same episode."""
+
+    task: str
+    strategy: str = "doremi"
+    seed: int = 0
+    planner: str = "rule"
+    detector: str = "oracle"
+    task_options: Mapping[str, Any] = field(default_factory=dict)
+    strategy_options: Mapping[str, Any] = field(default_factory=dict)
+    detector_period_s: float = DEFAULT_PERIOD_S
+    max_replans: int = 10
+    time_limit_s: float | None = None  # None: the task's own limit
+    dump_dir: str | Path | None = None
+    images: bool = True
+    gui: bool = False
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.seed, int) and self.seed >= 0):
+            raise ConfigError(f"seed must be an integer >= 0, got {self.seed!r}")
+
+
+def make_task(name: str, options: Mapping[str, Any]) -> Task:
+    factory = TASKS.get(name)
+    try:
+        task: Task = factory(**options)
+    except TypeError as error:
+        raise ConfigError(f"task {name!r} does not take these options {dict(options)}: {error}") from None
+    return task
+
+
+def split_spec(spec: str) -> tuple[str, str]:
+    """``"blip2:/models/x"`` -> ``("blip2", "/models/x")``; ``"oracle"`` -> ``("oracle", "")``."""
+    name, _, argument = spec.partition(":")
+    return name.strip(), argument.strip()
+
+
+def make_detector(spec: str, task: Task, world: Any, rng: np.random.Generator) -> Detector:
+    name, argument = split_spec(spec)
+    if name == "oracle":
+        if argument:
+            raise ConfigError(f"the oracle detector takes no argument, got {spec!r}")
+        return task.oracle(world, rng)
+    factory = DETECTORS.get(name)
+    detector: Detector = factory(argument, task=task, world=world, rng=rng)
+    return detector
+
+
+def make_planner(spec: str, task: Task) -> Planner:
+    name, argument = split_spec(spec)
+    if name == "rule":
+        return task.planner()
+    if name == "script":
+        path = Path(argument)
+        if not path.is_file():
+            raise ConfigError(f"plan script {argument!r} not found; use --planner script:PATH/TO/PLAN.txt")
+        return ScriptedPlanner(path.read_text(encoding="utf-8"), actions=task.skills.actions())
+    factory = PLANNERS.get(name)
+    planner: Planner = factory(argument, task=task)
+    return planner
+
+
+class TreeDumper:
+    """Writes numbered tree dumps at the start, around every replan, and at the end."""
+
+    def __init__(self, out_dir: Path, images: bool) -> None:
+        self.out_dir = out_dir
+        self.images = images
+        self.count = 0
+        self.written: list[Path] = []
+
+    def __call__(self, tree: EpisodeTree, reason: str) -> None:
+        self.written += write_tree_dumps(tree.root, self.out_dir, f"{self.count:02d}-{reason}", self.images)
+        self.count += 1
+
+
+def build_episode(spec: RunSpec, events: EventLog | None = None) -> tuple[Episode, Task]:
+    """Resolve the spec's names and return an un-built episode and its task."""
+    task = make_task(spec.task, spec.task_options)
+    strategy_cls = STRATEGIES.get(spec.strategy)
+    strategy = strategy_cls(task.skills, detector_period_s=spec.detector_period_s, **spec.strategy_options)
+    planner = make_planner(spec.planner, task)
+    rng = np.random.default_rng(spec.seed)
+    world = task.make_world(rng, gui=spec.gui)
+    try:
+        detector = make_detector(spec.detector, task, world, rng)
+        limits = EpisodeLimits(
+            time_limit_s=spec.time_limit_s if spec.time_limit_s is not None else task.time_limit_s,
+            max_replans=spec.max_replans,
+            control_dt_s=getattr(world, "control_dt_s", EpisodeLimits.control_dt_s),
+        )
+    except DoremiError:
+        task.close(world)
+        raise
+    episode = Episode(
+        task=task.instruction,
+        task_name=spec.task,
+        world=world,
+        planner=planner,
+        strategy=strategy,
+        detector=detector,
+        oracle=task.oracle(world, rng),
+        limits=limits,
+        events=events,
+        rng=rng,
+        seed=spec.seed,
+        goal_check=task.goal_reached,
+    )
+    return episode, task
+
+
+def run(spec: RunSpec) -> EpisodeRecord:
+    """Run one episode. Errors in setting it up raise; errors during it end it with a reason."""
+    out = Path(spec.dump_dir) if spec.dump_dir is not None else None
+    events = EventLog(out / "events.jsonl" if out is not None else None)
+    try:
+        episode, task = build_episode(spec, events)
+    except BaseException:
+        events.close()
+        raise
+    dumper = TreeDumper(out, spec.images) if out is not None else None
+    try:
+        try:
+            tree = episode.build()
+        except DoremiError as error:
+            episode.fail(f"planning failed: {error}")
+            return episode.finalise()
+        if dumper is not None:
+            dumper(tree, "start")
+            tree.plan_changed.append(lambda t, reason: dumper(t, reason))
+        record = episode.run()
+        if dumper is not None:
+            dumper(tree, "end")
+        return record
+    finally:
+        task.close(episode.world)
+        events.close()
+        if out is not None:
+            (out / "record.json").write_text(json.dumps(episode.finalise().to_dict(), indent=2) + "\n")

@@ -1,0 +1,86 @@
+"""Strategies are tree shapes: how a plan's steps become a subtree, and what root sits above it.
+
+The shapes themselves (DoReMi, SayCan, retry, Inner Monologue, periodic) live in ``trees/``;
+this module holds the base class and the building blocks they share.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any, ClassVar
+
+import py_trees
+from py_trees.behaviour import Behaviour
+from py_trees.common import ParallelPolicy
+
+from doremi_bt.condition import DEFAULT_PERIOD_S, ConstraintCondition, StepMonitor
+from doremi_bt.errors import ConfigError
+from doremi_bt.plan import Step, render_action
+from doremi_bt.skill import SkillLeaf, SkillRegistry
+
+
+def step_label(step: Step, index: int, skills: SkillRegistry) -> str:
+    """The name a step's node carries in dumps: "(2) Place the red block on the brown block"."""
+    return f"({index}) {render_action(step, skills.actions())}"
+
+
+def skill_leaf(step: Step, index: int, skills: SkillRegistry) -> SkillLeaf:
+    leaf = skills.make(step)
+    leaf.step_label = step_label(step, index, skills)
+    return leaf
+
+
+def monitored_skill(
+    step: Step, index: int, skills: SkillRegistry, period_s: float, detector_key: str = "detector"
+) -> Behaviour:
+    """The DoReMi step: a Parallel ticking the skill beside one condition per constraint.
+
+    It succeeds when the skill does and fails as soon as any condition fails, which stops the
+    skill with INVALID. ``synchronise=False`` keeps every child ticked on every tick.
+    """
+    skill = skill_leaf(step, index, skills)
+    if not step.constraints:
+        return skill
+    monitor = StepMonitor(step.constraints, skill.step_label, period_s, detector_key)
+    monitor.skill = skill
+    conditions = [ConstraintCondition(c, monitor) for c in step.constraints]
+    return py_trees.composites.Parallel(
+        name=skill.step_label,
+        policy=ParallelPolicy.SuccessOnSelected(children=[skill], synchronise=False),
+        children=[skill, *conditions],
+    )
+
+
+class Strategy:
+    """Base of every tree shape. Subclasses set ``name`` and ``title`` and build steps and the root."""
+
+    name: ClassVar[str] = ""
+    title: ClassVar[str] = ""
+    # Whether episodes of this shape replan (DoReMi, IM) or run the first plan open loop.
+    replans: ClassVar[bool] = True
+
+    def __init__(self, skills: SkillRegistry, detector_period_s: float = DEFAULT_PERIOD_S, **options: Any) -> None:
+        if not detector_period_s > 0:
+            raise ConfigError(f"detector_period_s must be > 0 s, got {detector_period_s!r}")
+        self.skills = skills
+        self.detector_period_s = detector_period_s
+        self.configure(**options)
+
+    def configure(self, **options: Any) -> None:
+        """Take strategy options; the base accepts none."""
+        if options:
+            raise ConfigError(f"strategy {self.name!r} takes no options; got {sorted(options)}")
+
+    def step_node(self, step: Step, index: int) -> Behaviour:
+        raise NotImplementedError
+
+    def plan_tree(self, steps: Sequence[Step], start_index: int = 1) -> Behaviour:
+        """The plan subtree: its steps in order."""
+        children = [self.step_node(step, i) for i, step in enumerate(steps, start=start_index)]
+        return py_trees.composites.Sequence(name="Plan", memory=True, children=children)
+
+    def root(self, plan: Behaviour) -> Behaviour:
+        raise NotImplementedError
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(skills={self.skills.name!r}, detector_period_s={self.detector_period_s})"

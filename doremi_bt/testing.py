@@ -1,0 +1,170 @@
+"""The tick-level test kit: scripted detector and planner, a manual clock, a symbolic world, and
+helpers to tick a tree and assert every node's status after each tick.
+
+    episode = make_symbolic_episode("(1) Pick the red block, [Constraint: The robot is holding red block],",
+                                    detector=ScriptedDetector({"The robot is holding red block": [True, False]}))
+    tick_until(episode, Status.FAILURE, node="The robot is holding red block?")
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import py_trees
+from py_trees.behaviour import Behaviour
+from py_trees.common import Status
+
+from doremi_bt.clock import ManualClock, SimClock
+from doremi_bt.episode import Episode, EpisodeLimits, pre_order
+from doremi_bt.plan import Constraint
+from doremi_bt.planner import ScriptedPlanner
+from doremi_bt.registry import STRATEGIES
+from doremi_bt.symbolic import SYMBOLIC_SKILLS, SymbolicOracle, SymbolicWorld
+from doremi_bt.tree import EpisodeTree
+
+__all__ = [
+    "ManualClock",
+    "ScriptedDetector",
+    "ScriptedPlanner",
+    "SimClock",
+    "SymbolicOracle",
+    "SymbolicWorld",
+    "assert_statuses",
+    "make_symbolic_episode",
+    "node",
+    "statuses",
+    "tick_until",
+]
+
+LETTERS = {"R": Status.RUNNING, "S": Status.SUCCESS, "F": Status.FAILURE, "I": Status.INVALID, "-": Status.INVALID}
+
+
+def _key(text: str) -> str:
+    return " ".join(text.lower().split())
+
+
+class ScriptedDetector:
+    """Answers from a script: ``{"The robot is holding red block": [True, True, False]}`` says No the
+    third time that constraint is asked (matched ignoring case); afterwards, and for unscripted
+    constraints, ``default``.
+    Every call is kept in ``calls`` as ``(time or None, [constraint texts])``."""
+
+    def __init__(self, script: Mapping[str, Sequence[bool | float]] | None = None, default: bool = True) -> None:
+        self.script = {_key(text): list(answers) for text, answers in (script or {}).items()}
+        self.default = default
+        self.calls: list[tuple[float | None, list[str]]] = []
+        self.asked: dict[str, int] = {}
+
+    def detect(self, observation: Any, constraints: Sequence[Constraint]) -> list[bool | float]:
+        self.calls.append((getattr(observation, "t_s", None), [c.text for c in constraints]))
+        answers: list[bool | float] = []
+        for constraint in constraints:
+            key = _key(constraint.text)
+            count = self.asked.get(key, 0)
+            self.asked[key] = count + 1
+            script = self.script.get(key, [])
+            answers.append(script[count] if count < len(script) else self.default)
+        return answers
+
+    def __repr__(self) -> str:
+        return f"ScriptedDetector({len(self.script)} scripted constraints, {len(self.calls)} calls)"
+
+
+def make_symbolic_episode(
+    plan: str | ScriptedPlanner,
+    *,
+    strategy: str = "doremi",
+    detector: Any = None,
+    world: SymbolicWorld | None = None,
+    task: str = "Stack blocks in the order of brown, red, and green",
+    limits: EpisodeLimits | None = None,
+    **strategy_options: Any,
+) -> Episode:
+    """An episode on the symbolic world, built and set up, ready to tick."""
+    planner = plan if isinstance(plan, ScriptedPlanner) else ScriptedPlanner(plan, actions=SYMBOLIC_SKILLS.actions())
+    shape = STRATEGIES.get(strategy)(SYMBOLIC_SKILLS, **strategy_options)
+    oracle = SymbolicOracle()
+    episode = Episode(
+        task=task,
+        world=world if world is not None else SymbolicWorld(),
+        planner=planner,
+        strategy=shape,
+        detector=detector if detector is not None else oracle,
+        oracle=oracle,
+        limits=limits,
+    )
+    episode.build()
+    return episode
+
+
+def _root(tree: Behaviour | EpisodeTree | Episode | py_trees.trees.BehaviourTree) -> Behaviour:
+    if isinstance(tree, Episode):
+        if tree.tree is None:
+            tree.build()
+        assert tree.tree is not None
+        return tree.tree.root
+    if isinstance(tree, (EpisodeTree, py_trees.trees.BehaviourTree)):
+        return tree.root
+    return tree
+
+
+def statuses(tree: Any) -> dict[str, Status]:
+    """Every node's status by name; a repeated name gets " #2", " #3", ..."""
+    result: dict[str, Status] = {}
+    for _, behaviour in pre_order(_root(tree)):
+        name = behaviour.name
+        count = 2
+        while name in result:
+            name = f"{behaviour.name} #{count}"
+            count += 1
+        result[name] = behaviour.status
+    return result
+
+
+def node(tree: Any, name: str) -> Behaviour:
+    """The first node called ``name`` (pre-order)."""
+    for _, behaviour in pre_order(_root(tree)):
+        if behaviour.name == name:
+            return behaviour
+    names = ", ".join(repr(b.name) for _, b in pre_order(_root(tree)))
+    raise AssertionError(f"no node named {name!r}; the tree has {names}")
+
+
+def assert_statuses(tree: Any, expected: Mapping[str, Status | str]) -> None:
+    """Assert the status of each named node ("R", "S", "F", "I"/"-" or a Status); on a mismatch the
+    message prints the whole tree with its statuses."""
+    actual = statuses(tree)
+    wrong = []
+    for name, want in expected.items():
+        status = LETTERS[want] if isinstance(want, str) else want
+        if name not in actual:
+            wrong.append(f"{name!r}: no such node")
+        elif actual[name] != status:
+            wrong.append(f"{name!r}: expected {status.name}, got {actual[name].name}")
+    if wrong:
+        text = py_trees.display.unicode_tree(_root(tree), show_status=True)
+        raise AssertionError("; ".join(wrong) + "\n" + text)
+
+
+def tick_until(
+    tree: Any, status: Status | str, *, node_name: str | None = None, max_ticks: int = 1000, step_world: bool = True
+) -> int:
+    """Tick (and, for an ``Episode``, step its world) until the root, or ``node_name``, has
+    ``status``; return the number of ticks taken. Fails with the tree printed after ``max_ticks``."""
+    want = LETTERS[status] if isinstance(status, str) else status
+    for count in range(1, max_ticks + 1):
+        if isinstance(tree, Episode):
+            ended = tree.tick()
+        else:
+            tree.tick() if hasattr(tree, "tick") and not isinstance(tree, Behaviour) else _root(tree).tick_once()
+            ended = False
+        target = node(tree, node_name) if node_name is not None else _root(tree)
+        if target.status == want:
+            return count
+        if ended:
+            break
+        if isinstance(tree, Episode) and step_world:
+            tree.step_world()
+    text = py_trees.display.unicode_tree(_root(tree), show_status=True)
+    raise AssertionError(f"{node_name or 'root'} did not reach {want.name} within {max_ticks} ticks\n{text}")

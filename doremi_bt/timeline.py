@@ -1,0 +1,52 @@
+"""A readable timeline of an episode from its event log: steps, the detector verdicts that
+mattered (the first on each constraint of a step, and every change), world disturbances, aborts,
+replans and the result."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from typing import Any
+
+
+def _row(t_s: float, text: str) -> str:
+    return f"{t_s:7.2f} s  {text}"
+
+
+def format_timeline(events: Iterable[dict[str, Any]]) -> list[str]:
+    lines: list[str] = []
+    last_verdict: dict[tuple[str, str], bool] = {}
+    for event in events:
+        kind, t = event["kind"], float(event.get("t_s", 0.0))
+        if kind == "plan":
+            lines.append(_row(t, "plan:"))
+            lines.extend(f"             {line}" for line in str(event["plan"]).splitlines())
+        elif kind == "skill_started":
+            lines.append(_row(t, f"start  {event['step']}"))
+        elif kind == "skill_ended":
+            outcome = event["outcome"]
+            text = {"succeeded": "done  ", "failed": "FAILED", "aborted": "ABORT "}[outcome] + f" {event['step']}"
+            if outcome == "failed" and event.get("message"):
+                text += f" ({event['message']})"
+            if "reaction_latency_s" in event:
+                text += f"  [reaction {event['reaction_latency_s']:.2f} s after the world changed]"
+            lines.append(_row(t, text))
+        elif kind == "detector_query":
+            for constraint, satisfied in event["satisfied"].items():
+                key = (event["step"], constraint)
+                if last_verdict.get(key) != satisfied:
+                    source = "oracle" if event.get("source") == "oracle" else "detector"
+                    lines.append(_row(t, f"{source}: {constraint!r} -> {event['answers'][constraint]}"))
+                last_verdict[key] = satisfied
+        elif kind == "violation":
+            lines.append(_row(t, f"VIOLATED {event['constraint']!r} during {event['step']}"))
+        elif kind == "disturbance":
+            lines.append(_row(t, f"world: {event['description']}"))
+        elif kind == "replan":
+            lines.append(_row(t, f"replan #{event['number']} ({event['reason']}) {' '.join(event['feedback'])}"))
+            lines.extend(f"             {line}" for line in str(event["plan"]).splitlines())
+        elif kind == "error":
+            lines.append(_row(t, f"error: {event['message']}"))
+        elif kind == "episode_end":
+            result = "SUCCESS" if event["success"] else f"FAILURE: {event.get('failure_reason')}"
+            lines.append(_row(t, f"end: {result}"))
+    return lines

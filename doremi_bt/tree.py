@@ -1,0 +1,73 @@
+"""The episode's behaviour tree: a fixed root above a plan subtree that replanning swaps **between
+ticks**, never during one (py_trees issue #421 shows what structural edits mid-tick break)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import py_trees
+from py_trees.behaviour import Behaviour
+
+from doremi_bt.errors import DoremiError
+
+PlanChangeHandler = Callable[["EpisodeTree", str], None]
+
+
+def setup_subtree(root: Behaviour, **kwargs: Any) -> None:
+    """Call ``setup(**kwargs)`` on every node; unlike ``py_trees.trees.setup`` it installs no signal
+    handler, so it works in worker threads and processes."""
+    for node in root.iterate():
+        node.setup(**kwargs)
+
+
+class EpisodeTree:
+    """A ``py_trees.trees.BehaviourTree`` whose plan subtree can be replaced between ticks."""
+
+    def __init__(self, root: Behaviour, plan: Behaviour) -> None:
+        if plan not in root.iterate():
+            raise DoremiError(f"plan subtree {plan.name!r} is not under root {root.name!r}")
+        if plan is root:
+            raise DoremiError("the plan subtree cannot be the root: keep a fixed root above it")
+        self.tree = py_trees.trees.BehaviourTree(root)
+        self.plan = plan
+        self.pending: tuple[Behaviour, str] | None = None
+        self.setup_kwargs: dict[str, Any] = {}
+        self.plan_changed: list[PlanChangeHandler] = []
+        self.swaps = 0
+
+    @property
+    def root(self) -> Behaviour:
+        return self.tree.root
+
+    @property
+    def count(self) -> int:
+        return int(self.tree.count)
+
+    def setup(self, **kwargs: Any) -> None:
+        self.setup_kwargs = kwargs
+        setup_subtree(self.root, **kwargs)
+
+    def request_plan(self, plan: Behaviour, reason: str) -> None:
+        """Schedule ``plan`` to replace the current plan subtree once this tick is over."""
+        self.pending = (plan, reason)
+
+    def tick(self) -> None:
+        self.tree.tick()
+        if self.pending is not None:
+            self._swap(*self.pending)
+
+    def _swap(self, plan: Behaviour, reason: str) -> None:
+        self.pending = None
+        for handler in self.plan_changed:
+            handler(self, f"before-{reason}")
+        setup_subtree(plan, **self.setup_kwargs)
+        if not self.tree.replace_subtree(self.plan.id, plan):
+            raise DoremiError(f"plan subtree {self.plan.name!r} is no longer in the tree")
+        self.plan = plan
+        self.swaps += 1
+        for handler in self.plan_changed:
+            handler(self, reason)
+
+    def __repr__(self) -> str:
+        return f"EpisodeTree(root={self.root.name!r}, plan={self.plan.name!r}, ticks={self.count})"
