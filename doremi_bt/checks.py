@@ -1,4 +1,4 @@
-"""A one-shot success check: ask the detector, once, whether a step's constraints hold."""
+"""A one-shot success check: ask the detector, once, whether a finished step's constraints hold."""
 
 from __future__ import annotations
 
@@ -6,19 +6,28 @@ from py_trees.common import Status
 
 from doremi_bt.plan import Constraint
 from doremi_bt.replan import EpisodeNode
+from doremi_bt.skill import SkillLeaf, expected_after
 
 
 class SuccessCheck(EpisodeNode):
     """SUCCESS when the detector judges every constraint satisfied, FAILURE otherwise."""
 
-    def __init__(self, constraints: tuple[Constraint, ...], name: str, source: str = "detector") -> None:
+    def __init__(
+        self,
+        constraints: tuple[Constraint, ...],
+        name: str,
+        source: str = "detector",
+        skill: SkillLeaf | None = None,
+    ) -> None:
         super().__init__(name)
         self.constraints = constraints
         self.source = source
+        self.skill = skill
 
     def update(self) -> Status:
-        verdicts = self.running_episode().ask(self.constraints, self.source)
-        failed = [c.text for c, v in zip(self.constraints, verdicts, strict=True) if not v.satisfied]
+        constraints = expected_after(self.constraints, self.skill)
+        verdicts = self.running_episode().ask(constraints, self.source)
+        failed = [c.text for c, v in zip(constraints, verdicts, strict=True) if not v.satisfied]
         if failed:
             self.feedback_message = "not satisfied: " + ", ".join(failed)
             return Status.FAILURE

@@ -21,7 +21,12 @@ from doremi_bt.timeline import format_timeline
 EXIT_FAILED_EPISODE = 1
 EXIT_BAD_INPUT = 2
 # CLI flag -> task option; only flags the user gives are passed, and the task rejects what it lacks.
-TASK_FLAGS = {"blocks": "blocks", "drop_prob": "drop_prob_per_s", "place_noise_cm": "place_noise_cm", "slip_prob": "slip_prob"}
+TASK_FLAGS = {
+    "blocks": "blocks",
+    "drop_prob": "drop_prob_per_s",
+    "place_noise_cm": "place_noise_cm",
+    "slip_prob": "slip_prob",
+}
 
 
 def _value(text: str) -> Any:
@@ -51,11 +56,17 @@ def _parser() -> argparse.ArgumentParser:
     run_cmd.add_argument("task", help="a registered task (see: doremi-bt list)")
     run_cmd.add_argument("--strategy", default="doremi")
     run_cmd.add_argument("--seed", type=int, default=0)
-    run_cmd.add_argument("--planner", default="rule", help="rule | script:PLAN.txt | a registered planner[:ARG]")
+    run_cmd.add_argument(
+        "--planner", default="rule", help="rule | script:PLAN.txt | a registered planner[:ARG]"
+    )
     run_cmd.add_argument("--detector", default="oracle", help="oracle | a registered detector[:ARG]")
-    run_cmd.add_argument("--dump-dir", default="out", help="where tree dumps, events.jsonl and record.json go")
+    run_cmd.add_argument(
+        "--dump-dir", default="out", help="where tree dumps, events.jsonl and record.json go"
+    )
     run_cmd.add_argument("--no-images", action="store_true", help="skip SVG/PNG dumps")
-    run_cmd.add_argument("--json", action="store_true", help="print the episode record as one JSON object last")
+    run_cmd.add_argument(
+        "--json", action="store_true", help="print the episode record as one JSON object last"
+    )
     run_cmd.add_argument("--period", type=float, default=0.2, help="detector period Δt in sim seconds")
     run_cmd.add_argument("--max-replans", type=int, default=10)
     run_cmd.add_argument("--time-limit", type=float, default=None, help="seconds of sim time (task default)")
@@ -83,7 +94,9 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _run(args: argparse.Namespace) -> int:
-    task_options = {option: getattr(args, flag) for flag, option in TASK_FLAGS.items() if getattr(args, flag) is not None}
+    task_options = {
+        option: getattr(args, flag) for flag, option in TASK_FLAGS.items() if getattr(args, flag) is not None
+    }
     spec = RunSpec(
         task=args.task,
         strategy=args.strategy,
@@ -110,10 +123,26 @@ def _run(args: argparse.Namespace) -> int:
         f"{record.detector_queries} detector queries, {len(record.violations)} violation(s)"
     )
     if record.reaction_latencies_s:
-        print("reaction latency (world change -> skill aborted): " + ", ".join(f"{x:.2f} s" for x in record.reaction_latencies_s))
-    print(f"dumps and event log: {out}/" + ("" if graphviz_available() or args.no_images else f"  ({GRAPHVIZ_HINT})"))
+        print(
+            "reaction latency (world change -> skill aborted): "
+            + ", ".join(f"{x:.2f} s" for x in record.reaction_latencies_s)
+        )
+    print(
+        f"dumps and event log: {out}/"
+        + ("" if graphviz_available() or args.no_images else f"  ({GRAPHVIZ_HINT})")
+    )
     if args.json:
-        keys = ("task", "strategy", "seed", "success", "exec_time_s", "replans", "detector_queries", "violations", "failure_reason")
+        keys = (
+            "task",
+            "strategy",
+            "seed",
+            "success",
+            "exec_time_s",
+            "replans",
+            "detector_queries",
+            "violations",
+            "failure_reason",
+        )
         full = record.to_dict()
         print(json.dumps({**{k: full[k] for k in keys}, **{k: v for k, v in full.items() if k not in keys}}))
     return 0 if record.success else EXIT_FAILED_EPISODE
@@ -139,14 +168,23 @@ def _render(args: argparse.Namespace) -> int:
 def _replay(args: argparse.Namespace) -> int:
     path = Path(args.log)
     if not path.is_file():
-        raise DoremiError(f"event log {args.log!r} not found; 'doremi-bt run' writes one as DUMP_DIR/events.jsonl")
-    for line in replay_lines(read_events(path), ticks=set(args.tick) if args.tick else None, changes_only=args.changes):
+        raise DoremiError(
+            f"event log {args.log!r} not found; 'doremi-bt run' writes one as DUMP_DIR/events.jsonl"
+        )
+    for line in replay_lines(
+        read_events(path), ticks=set(args.tick) if args.tick else None, changes_only=args.changes
+    ):
         print(line)
     return 0
 
 
 def _list() -> int:
-    for title, registry in (("tasks", TASKS), ("strategies", STRATEGIES), ("detectors", DETECTORS), ("planners", PLANNERS)):
+    for title, registry in (
+        ("tasks", TASKS),
+        ("strategies", STRATEGIES),
+        ("detectors", DETECTORS),
+        ("planners", PLANNERS),
+    ):
         extra = {"detectors": ["oracle"], "planners": ["rule", "script:PLAN.txt"]}.get(title, [])
         print(f"{title}: {', '.join(extra + registry.names())}")
     return 0

@@ -101,7 +101,9 @@ class StepMonitor:
             answers = self.detector.detect(observation, self.constraints)
             verdicts = to_verdicts(answers, self.constraints)
         except DetectorError as error:
-            raise DetectorError(f"{error} (while checking step {self.step_label!r} at t={now:.2f} s)") from error
+            raise DetectorError(
+                f"{error} (while checking step {self.step_label!r} at t={now:.2f} s)"
+            ) from error
         except Exception as error:  # any detector bug becomes a clear, attributable error
             raise DetectorError(
                 f"detector {type(self.detector).__name__} raised {error!r} while checking step "
@@ -114,7 +116,9 @@ class StepMonitor:
             self.episode.record_query(self.step_label, self.constraints, verdicts, self.detector_key)
 
     def __repr__(self) -> str:
-        return f"StepMonitor({self.step_label!r}, {len(self.constraints)} constraints, period_s={self.period_s})"
+        return (
+            f"StepMonitor({self.step_label!r}, {len(self.constraints)} constraints, period_s={self.period_s})"
+        )
 
 
 class ConstraintCondition(py_trees.behaviour.Behaviour):  # type: ignore[misc]

@@ -15,7 +15,9 @@ import py_trees
 from py_trees.behaviour import Behaviour
 from py_trees.common import Status
 
-GRAPHVIZ_HINT = "Graphviz 'dot' not found: wrote .txt and .dot only (install it with: apt-get install graphviz)"
+GRAPHVIZ_HINT = (
+    "Graphviz 'dot' not found: wrote .txt and .dot only (install it with: apt-get install graphviz)"
+)
 STATUS_COLOURS = {
     Status.RUNNING: "#9ecae1",
     Status.SUCCESS: "#a1d99b",
@@ -47,7 +49,11 @@ def _kind(node: Behaviour) -> tuple[str, str]:
 
 def dot_text(root: Behaviour, title: str = "tree") -> str:
     """Graphviz source for a tree, each node filled by its status."""
-    lines = [f"digraph {_quote(title)} {{", "  ordering=out;", '  node [fontname="Helvetica", fontsize=10, style=filled];']
+    lines = [
+        f"digraph {_quote(title)} {{",
+        "  ordering=out;",
+        '  node [fontname="Helvetica", fontsize=10, style=filled];',
+    ]
     ids: dict[int, str] = {}
 
     def visit(node: Behaviour) -> None:
@@ -78,6 +84,8 @@ def write_tree_dumps(root: Behaviour, out_dir: str | Path, stem: str, images: bo
     if images and graphviz_available():
         for fmt in ("svg", "png"):
             target = out / f"{stem}.{fmt}"
-            subprocess.run(["dot", f"-T{fmt}", str(dot_path), "-o", str(target)], check=True, capture_output=True)
+            subprocess.run(
+                ["dot", f"-T{fmt}", str(dot_path), "-o", str(target)], check=True, capture_output=True
+            )
             written.append(target)
     return written

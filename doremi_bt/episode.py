@@ -20,8 +20,8 @@ from doremi_bt.clock import TIME_EPSILON_S, Clock, SimClock
 from doremi_bt.condition import Violation
 from doremi_bt.detector import Detector, Verdict, to_verdicts
 from doremi_bt.errors import ConfigError, DoremiError
-from doremi_bt.facts import negate_sentence
 from doremi_bt.events import EventLog
+from doremi_bt.facts import as_clause, negate_sentence
 from doremi_bt.plan import Constraint, Feedback, Step, render_plan
 from doremi_bt.planner import ExecutedStep, Outcome, Planner, rollout
 from doremi_bt.skill import SkillLeaf
@@ -75,7 +75,11 @@ class EpisodeRecord:
 
 
 def _as_dict(item: Any) -> dict[str, Any]:
-    fields = dataclasses.asdict(item) if dataclasses.is_dataclass(item) and not isinstance(item, type) else dict(item)
+    fields = (
+        dataclasses.asdict(item)
+        if dataclasses.is_dataclass(item) and not isinstance(item, type)
+        else dict(item)
+    )
     return {k: (round(v, 6) if isinstance(v, float) else v) for k, v in fields.items()}
 
 
@@ -204,12 +208,17 @@ class Episode:
         record.exec_time_s = round(self.clock.now_s, 6)
         record.replans = self.replans
         record.detector_queries = self.detector_queries
-        record.violations = [{"t_s": round(v.t_s, 6), "step": v.step, "constraint": v.constraint} for v in self.violations]
+        record.violations = [
+            {"t_s": round(v.t_s, 6), "step": v.step, "constraint": v.constraint} for v in self.violations
+        ]
         record.reaction_latencies_s = [round(x, 6) for x in self.reaction_latencies_s]
         record.aborts = self.aborts
         record.ticks = self.tree.count if self.tree is not None else 0
         record.failure_reason = self.failure_reason
-        record.steps = [f"{label}: {entry.outcome}" for label, entry in zip(self._history_labels, self.history, strict=True)]
+        record.steps = [
+            f"{label}: {entry.outcome}"
+            for label, entry in zip(self._history_labels, self.history, strict=True)
+        ]
         record.disturbances = [_as_dict(d) for d in getattr(self.world, "disturbances", ())]
         return record
 
@@ -224,7 +233,8 @@ class Episode:
         self.emit("skill_started", step=leaf.step_label, skill=leaf.name)
 
     def skill_ended(self, leaf: SkillLeaf, status: Status) -> None:
-        outcome: Outcome = {Status.SUCCESS: "succeeded", Status.FAILURE: "failed"}.get(status, "aborted")
+        outcomes: dict[Status, Outcome] = {Status.SUCCESS: "succeeded", Status.FAILURE: "failed"}
+        outcome = outcomes.get(status, "aborted")
         self._set_outcome(leaf.step_label, outcome)
         fields: dict[str, Any] = {"step": leaf.step_label, "skill": leaf.name, "outcome": outcome}
         if leaf.feedback_message:
@@ -271,7 +281,7 @@ class Episode:
         texts = [negate_sentence(text) for text in dict.fromkeys(v.constraint for v in fresh)]
         for text, satisfied in self._violation_context.items():
             if text not in violated:
-                texts.append(text[0].lower() + text[1:] if satisfied else negate_sentence(text))
+                texts.append(as_clause(text) if satisfied else negate_sentence(text))
         self._violation_context = {}
         return (Feedback(", ".join(dict.fromkeys(texts))),) if texts else ()
 
@@ -294,7 +304,7 @@ class Episode:
             return None
         constraints = list(describe())
         verdicts = self.ask(constraints, source)
-        seen = [c.text[0].lower() + c.text[1:] for c, v in zip(constraints, verdicts, strict=True) if v.satisfied]
+        seen = [as_clause(c.text) for c, v in zip(constraints, verdicts, strict=True) if v.satisfied]
         return Feedback(", ".join(seen) if seen else "nothing of note", "Scene description")
 
     def replan(self, feedback: Sequence[Feedback], reason: str, recovery: bool = True) -> bool:
@@ -307,7 +317,9 @@ class Episode:
         assert self.tree is not None
         if recovery:
             if self.recoveries >= self.limits.max_replans:
-                self.note_failure(f"replanning budget of {self.limits.max_replans} replans exhausted ({reason})")
+                self.note_failure(
+                    f"replanning budget of {self.limits.max_replans} replans exhausted ({reason})"
+                )
                 return False
             self.recoveries += 1
         self._attach_feedback(tuple(feedback))
@@ -334,7 +346,7 @@ class Episode:
         if constraints and self.detector is not None:
             for constraint, verdict in zip(constraints, self.ask(constraints), strict=True):
                 text = constraint.text
-                texts.append(text[0].lower() + text[1:] if verdict.satisfied else negate_sentence(text))
+                texts.append(as_clause(text) if verdict.satisfied else negate_sentence(text))
         return Feedback(", ".join(texts))
 
     def _plan(self, feedback: tuple[Feedback, ...]) -> list[Step]:
@@ -383,6 +395,11 @@ class Episode:
     def _halt_tree(self) -> None:
         if self.tree is not None:
             try:
+                # Leaves first: after an exception mid-tick, parents' statuses may be stale, so
+                # stopping the root alone would not reach a running skill.
+                for _, node in reversed(pre_order(self.tree.root)):
+                    if node.status == Status.RUNNING or (isinstance(node, SkillLeaf) and node.engaged):
+                        node.stop(Status.INVALID)
                 self.tree.root.stop(Status.INVALID)
             except Exception as error:  # the episode has already failed; keep the first reason
                 self.emit("error", message=f"while stopping the tree: {error!r}")
@@ -399,7 +416,12 @@ class Episode:
     def _log_tree(self, reason: str) -> None:
         assert self.tree is not None
         nodes = [
-            {"name": node.name, "type": type(node).__name__, "depth": depth, "status": STATUS_LETTER[node.status]}
+            {
+                "name": node.name,
+                "type": type(node).__name__,
+                "depth": depth,
+                "status": STATUS_LETTER[node.status],
+            }
             for depth, node in pre_order(self.tree.root)
         ]
         self.emit("tree", reason=reason, tick=self.tree.count, nodes=nodes)

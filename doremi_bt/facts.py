@@ -82,13 +82,18 @@ def require_fact(sentence: str) -> Fact:
     return fact
 
 
+def as_clause(sentence: str) -> str:
+    """A constraint as part of a feedback sentence: first letter lower-cased."""
+    text = sentence.strip()
+    return text[:1].lower() + text[1:]
+
+
 def negate_sentence(sentence: str) -> str:
     """The violation text for a constraint: "the red block is not on the brown block"."""
     fact = parse_fact(sentence)
     if fact is not None:
         return fact.negate().sentence()
-    text = sentence.strip()
-    lowered = text[0].lower() + text[1:]
+    lowered = as_clause(sentence)
     if " is not " in lowered:
         return lowered.replace(" is not ", " is ", 1)
     if " is " in lowered:

@@ -151,7 +151,9 @@ def _expected(actions: Sequence[ActionTemplate]) -> str:
     return f"expected the form {EXPECTED_FORM}; accepted actions: {forms}, 'Done'"
 
 
-def parse_action(phrase: str, actions: Sequence[ActionTemplate] = STANDARD_ACTIONS) -> tuple[str, tuple[str, ...]]:
+def parse_action(
+    phrase: str, actions: Sequence[ActionTemplate] = STANDARD_ACTIONS
+) -> tuple[str, tuple[str, ...]]:
     """Return ``(skill, args)`` for an action phrase, trying each template in order."""
     for template in actions:
         args = template.match(phrase)
@@ -273,9 +275,13 @@ def render_line(line: PlanLine, actions: Sequence[ActionTemplate] = STANDARD_ACT
     return body + ("." if line.step is None else ",")
 
 
-def render_step(step: Step, index: int | None = None, actions: Sequence[ActionTemplate] = STANDARD_ACTIONS) -> str:
+def render_step(
+    step: Step, index: int | None = None, actions: Sequence[ActionTemplate] = STANDARD_ACTIONS
+) -> str:
     return render_line(PlanLine(index, step), actions)
 
 
-def render_plan(steps: Iterable[Step], start: int = 1, actions: Sequence[ActionTemplate] = STANDARD_ACTIONS) -> str:
+def render_plan(
+    steps: Iterable[Step], start: int = 1, actions: Sequence[ActionTemplate] = STANDARD_ACTIONS
+) -> str:
     return "\n".join(render_step(step, i, actions) for i, step in enumerate(steps, start=start))

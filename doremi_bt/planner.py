@@ -27,12 +27,16 @@ class ExecutedStep:
 
 @runtime_checkable
 class Planner(Protocol):
-    def next_step(self, task: str, history: Sequence[ExecutedStep], feedback: Sequence[Feedback]) -> Step | None:
+    def next_step(
+        self, task: str, history: Sequence[ExecutedStep], feedback: Sequence[Feedback]
+    ) -> Step | None:
         """The next step to run, or ``None`` when the task is done."""
         ...
 
 
-def render_history(history: Sequence[ExecutedStep], actions: Sequence[ActionTemplate] = STANDARD_ACTIONS) -> str:
+def render_history(
+    history: Sequence[ExecutedStep], actions: Sequence[ActionTemplate] = STANDARD_ACTIONS
+) -> str:
     """The history as the paper's prompt writes it, one numbered line per step."""
     return "\n".join(render_line(entry.line(i), actions) for i, entry in enumerate(history, start=1))
 
@@ -52,11 +56,13 @@ def rollout(
     steps: list[Step] = []
     for _ in range(max_steps):
         try:
-            step = planner.next_step(task, tuple(planned), tuple(feedback) if not steps else ())
+            step = planner.next_step(task, tuple(planned), tuple(feedback))
         except PlannerError:
             raise
         except PlanParseError as error:
-            raise PlannerError(f"planner {type(planner).__name__} proposed an unparseable step: {error}") from error
+            raise PlannerError(
+                f"planner {type(planner).__name__} proposed an unparseable step: {error}"
+            ) from error
         if step is None:
             return steps
         if not isinstance(step, Step):
@@ -86,7 +92,9 @@ class ScriptedPlanner:
         self.recoveries = {k: list(v) for k, v in (recoveries or {}).items()}
         self.calls: list[tuple[str, tuple[ExecutedStep, ...], tuple[Feedback, ...]]] = []
 
-    def next_step(self, task: str, history: Sequence[ExecutedStep], feedback: Sequence[Feedback]) -> Step | None:
+    def next_step(
+        self, task: str, history: Sequence[ExecutedStep], feedback: Sequence[Feedback]
+    ) -> Step | None:
         self.calls.append((task, tuple(history), tuple(feedback)))
         for item in feedback:
             if item.text in self.recoveries:

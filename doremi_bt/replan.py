@@ -10,8 +10,9 @@ from py_trees.common import Status
 
 from doremi_bt.clock import TIME_EPSILON_S, Clock
 from doremi_bt.errors import ConfigError, DoremiError
-from doremi_bt.facts import negate_sentence
+from doremi_bt.facts import as_clause, negate_sentence
 from doremi_bt.plan import Constraint, Feedback
+from doremi_bt.skill import SkillLeaf, expected_after
 
 if TYPE_CHECKING:
     from doremi_bt.episode import Episode
@@ -73,25 +74,35 @@ class ReplanAfterStep(EpisodeNode):
     ``source`` picks the detector: "detector" (the practical system) or "oracle" (IM-Oracle).
     """
 
-    def __init__(self, constraints: tuple[Constraint, ...], name: str, source: str = "detector") -> None:
+    def __init__(
+        self,
+        constraints: tuple[Constraint, ...],
+        name: str,
+        source: str = "detector",
+        skill: SkillLeaf | None = None,
+    ) -> None:
         super().__init__(name)
         if source not in ("detector", "oracle"):
             raise ConfigError(f"feedback source must be 'detector' or 'oracle', got {source!r}")
         self.constraints = constraints
         self.source = source
+        self.skill = skill
 
     def update(self) -> Status:
         episode = self.running_episode()
-        verdicts = episode.ask(self.constraints, self.source)
-        failed = [c for c, v in zip(self.constraints, verdicts, strict=True) if not v.satisfied]
+        constraints = expected_after(self.constraints, self.skill)
+        verdicts = episode.ask(constraints, self.source)
+        failed = [c for c, v in zip(constraints, verdicts, strict=True) if not v.satisfied]
         feedback: list[Feedback] = []
-        if self.constraints:
-            texts = [negate_sentence(c.text) if c in failed else c.text[0].lower() + c.text[1:] for c in self.constraints]
+        if constraints:
+            texts = [negate_sentence(c.text) if c in failed else as_clause(c.text) for c in constraints]
             feedback.append(Feedback(", ".join(texts), "Success detector"))
         scene = episode.scene_description(self.source)
         if scene is not None:
             feedback.append(scene)
-        if not episode.replan(feedback, "step end" if not failed else "step end: success check failed", recovery=bool(failed)):
+        if not episode.replan(
+            feedback, "step end" if not failed else "step end: success check failed", recovery=bool(failed)
+        ):
             self.feedback_message = episode.failure_reason or "replanning refused"
             return Status.FAILURE
         self.feedback_message = "replanning after the step"

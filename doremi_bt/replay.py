@@ -17,11 +17,15 @@ def render_snapshot(nodes: list[dict[str, Any]], statuses: str) -> list[str]:
     lines = []
     for node, status in zip(nodes, statuses, strict=True):
         symbol = TYPE_SYMBOLS.get(node["type"], "-->")
-        lines.append(f"{'    ' * node['depth']}{symbol} {node['name']} [{STATUS_SYMBOLS.get(status, status)}]")
+        lines.append(
+            f"{'    ' * node['depth']}{symbol} {node['name']} [{STATUS_SYMBOLS.get(status, status)}]"
+        )
     return lines
 
 
-def replay_lines(events: Iterable[dict[str, Any]], ticks: set[int] | None = None, changes_only: bool = False) -> list[str]:
+def replay_lines(
+    events: Iterable[dict[str, Any]], ticks: set[int] | None = None, changes_only: bool = False
+) -> list[str]:
     """Text for each tick (or only ``ticks``, or only ticks where a status changed)."""
     nodes: list[dict[str, Any]] | None = None
     previous = ""
@@ -35,7 +39,9 @@ def replay_lines(events: Iterable[dict[str, Any]], ticks: set[int] | None = None
             previous = ""
         elif event["kind"] == "tick":
             if nodes is None:
-                raise DoremiError("log has a tick before any tree snapshot; is it an events.jsonl from 'doremi-bt run'?")
+                raise DoremiError(
+                    "log has a tick before any tree snapshot; is it an events.jsonl from 'doremi-bt run'?"
+                )
             status = event["status"]
             wanted = ticks is None or event["tick"] in ticks
             if wanted and (not changes_only or status != previous):

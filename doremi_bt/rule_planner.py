@@ -78,7 +78,9 @@ def parse_instruction(task: str) -> list[tuple[str, str]]:
     put = _PUT.match(text)
     if put:
         return [(put.group(1).strip(), put.group(2).strip())]
-    raise PlannerError(f"the rule planner cannot read the task {task!r}; it accepts: {'; '.join(INSTRUCTION_FORMS)}")
+    raise PlannerError(
+        f"the rule planner cannot read the task {task!r}; it accepts: {'; '.join(INSTRUCTION_FORMS)}"
+    )
 
 
 def _sentence(fact: Fact, first: bool) -> Constraint:
@@ -89,7 +91,9 @@ def _sentence(fact: Fact, first: bool) -> Constraint:
 class RulePlanner:
     """Plans tabletop tasks step by step from the instruction, history and feedback."""
 
-    def next_step(self, task: str, history: Sequence[ExecutedStep], feedback: Sequence[Feedback]) -> Step | None:
+    def next_step(
+        self, task: str, history: Sequence[ExecutedStep], feedback: Sequence[Feedback]
+    ) -> Step | None:
         goal = parse_instruction(task)
         belief = self.belief(goal, history, feedback)
         for level, (obj, below) in enumerate(goal):
@@ -107,14 +111,22 @@ class RulePlanner:
         return None
 
     @staticmethod
-    def belief(goal: list[tuple[str, str]], history: Sequence[ExecutedStep], feedback: Sequence[Feedback]) -> Belief:
+    def belief(
+        goal: list[tuple[str, str]], history: Sequence[ExecutedStep], feedback: Sequence[Feedback]
+    ) -> Belief:
         blocks = tuple(sorted({name for pair in goal for name in pair if name.endswith("block")}))
         belief = Belief(blocks, {b: TABLE for b in blocks})
+        # The latest feedback describes the world when it was given: after the executed steps,
+        # before any step a rollout has only planned.
+        pending = list(feedback)
         for entry in history:
+            if entry.outcome == "planned" and pending:
+                _apply_feedback(belief, pending)
+                pending = []
             if entry.outcome in ("succeeded", "planned"):
                 belief.apply_step(entry.step)
             _apply_feedback(belief, entry.feedback)
-        _apply_feedback(belief, feedback)
+        _apply_feedback(belief, pending)
         return belief
 
     @staticmethod

@@ -20,8 +20,8 @@ import py_trees
 from py_trees.common import Status
 
 from doremi_bt.errors import DoremiError, UnknownNameError, WorldError
-from doremi_bt.facts import Fact
-from doremi_bt.plan import ActionTemplate, Step
+from doremi_bt.facts import Fact, parse_fact
+from doremi_bt.plan import ActionTemplate, Constraint, Step
 
 if TYPE_CHECKING:
     from doremi_bt.clock import Clock
@@ -97,6 +97,15 @@ class SkillLeaf(py_trees.behaviour.Behaviour):  # type: ignore[misc]
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}{self.args!r}[{self.status.name}]"
+
+
+def expected_after(constraints: tuple[Constraint, ...], skill: SkillLeaf | None) -> tuple[Constraint, ...]:
+    """The constraints that should hold once ``skill`` is over: all but those it ended on purpose
+    (after a place, "The robot is holding red block" no longer should)."""
+    if skill is None:
+        return constraints
+    ended = skill.ended_facts()
+    return tuple(c for c in constraints if parse_fact(c.text) not in ended)
 
 
 def template_slots(template: str) -> tuple[str, ...]:
@@ -191,7 +200,9 @@ def check_skill(
     try:
         leaf = leaf_cls(*sample)
     except Exception as error:  # the contract under test: the constructor must not need a world
-        raise SkillConformanceError(f"{leaf_cls.__name__}({sample}) failed without a world: {error!r}") from error
+        raise SkillConformanceError(
+            f"{leaf_cls.__name__}({sample}) failed without a world: {error!r}"
+        ) from error
     check("constructs without a world", True)
     text = py_trees.display.unicode_tree(leaf)
     dot = py_trees.display.dot_tree(leaf).to_string()

@@ -59,7 +59,9 @@ class Strategy:
     # Whether episodes of this shape replan (DoReMi, IM) or run the first plan open loop.
     replans: ClassVar[bool] = True
 
-    def __init__(self, skills: SkillRegistry, detector_period_s: float = DEFAULT_PERIOD_S, **options: Any) -> None:
+    def __init__(
+        self, skills: SkillRegistry, detector_period_s: float = DEFAULT_PERIOD_S, **options: Any
+    ) -> None:
         if not detector_period_s > 0:
             raise ConfigError(f"detector_period_s must be > 0 s, got {detector_period_s!r}")
         self.skills = skills
@@ -83,4 +85,6 @@ class Strategy:
         raise NotImplementedError
 
     def __repr__(self) -> str:
-        return f"{type(self).__name__}(skills={self.skills.name!r}, detector_period_s={self.detector_period_s})"
+        return (
+            f"{type(self).__name__}(skills={self.skills.name!r}, detector_period_s={self.detector_period_s})"
+        )

@@ -7,6 +7,7 @@ and ``SymbolicOracle`` answers constraint sentences from the true state.
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -80,7 +81,11 @@ class SymbolicWorld:
 
     def step(self, dt_s: float) -> None:
         self.time_s += dt_s
-        if self.held is not None and self.drop_prob_per_s > 0 and self.rng.random() < self.drop_prob_per_s * dt_s:
+        if (
+            self.held is not None
+            and self.drop_prob_per_s > 0
+            and self.rng.random() < self.drop_prob_per_s * dt_s
+        ):
             self.scheduled.append((self.time_s, "drop", self.held))
         due = [s for s in self.scheduled if s[0] <= self.time_s + 1e-9]
         for event in due:
@@ -92,7 +97,9 @@ class SymbolicWorld:
 
     def describable_constraints(self) -> list[Constraint]:
         sentences = [f"The robot is holding {b}" for b in self.blocks]
-        sentences += [f"The {a} is on the {b}" for a in self.blocks for b in (*self.blocks, FIXTURE) if a != b]
+        sentences += [
+            f"The {a} is on the {b}" for a in self.blocks for b in (*self.blocks, FIXTURE) if a != b
+        ]
         return [Constraint(s) for s in sentences]
 
     # -- state changes -----------------------------------------------------------------------------
@@ -258,4 +265,4 @@ SYMBOLIC_SKILLS = SkillRegistry([SymbolicPick, SymbolicPlace], name="symbolic sk
 def stacked_in_order(world: SymbolicWorld, order: Sequence[str]) -> bool:
     """Goal check: each block of ``order`` rests on the one before it."""
     state = world.observe()
-    return state.held is None and all(state.on(a, b) for b, a in zip(order, order[1:], strict=False))
+    return state.held is None and all(state.on(a, b) for b, a in itertools.pairwise(order))

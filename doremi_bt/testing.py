@@ -1,21 +1,22 @@
 """The tick-level test kit: scripted detector and planner, a manual clock, a symbolic world, and
 helpers to tick a tree and assert every node's status after each tick.
 
-    episode = make_symbolic_episode("(1) Pick the red block, [Constraint: The robot is holding red block],",
-                                    detector=ScriptedDetector({"The robot is holding red block": [True, False]}))
-    tick_until(episode, Status.FAILURE, node="The robot is holding red block?")
+    plan = "(1) Pick the red block, [Constraint: The robot is holding red block],"
+    detector = ScriptedDetector({"The robot is holding red block": [True, False]})
+    episode = make_symbolic_episode(plan, detector=detector)
+    tick_until(episode, Status.FAILURE, node_name="The robot is holding red block?")
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import py_trees
 from py_trees.behaviour import Behaviour
 from py_trees.common import Status
 
-from doremi_bt.clock import ManualClock, SimClock
+from doremi_bt.clock import TIME_EPSILON_S, ManualClock, SimClock
 from doremi_bt.episode import Episode, EpisodeLimits, pre_order
 from doremi_bt.plan import Constraint
 from doremi_bt.planner import ScriptedPlanner
@@ -37,7 +38,13 @@ __all__ = [
     "tick_until",
 ]
 
-LETTERS = {"R": Status.RUNNING, "S": Status.SUCCESS, "F": Status.FAILURE, "I": Status.INVALID, "-": Status.INVALID}
+LETTERS = {
+    "R": Status.RUNNING,
+    "S": Status.SUCCESS,
+    "F": Status.FAILURE,
+    "I": Status.INVALID,
+    "-": Status.INVALID,
+}
 
 
 def _key(text: str) -> str:
@@ -47,12 +54,19 @@ def _key(text: str) -> str:
 class ScriptedDetector:
     """Answers from a script: ``{"The robot is holding red block": [True, True, False]}`` says No the
     third time that constraint is asked (matched ignoring case); afterwards, and for unscripted
-    constraints, ``default``.
+    constraints, ``default``. ``fail_from_s={"...": 1.5}`` says No from 1.5 s of sim time on (the
+    observation's ``t_s``), whatever the script says.
     Every call is kept in ``calls`` as ``(time or None, [constraint texts])``."""
 
-    def __init__(self, script: Mapping[str, Sequence[bool | float]] | None = None, default: bool = True) -> None:
+    def __init__(
+        self,
+        script: Mapping[str, Sequence[bool | float]] | None = None,
+        default: bool = True,
+        fail_from_s: Mapping[str, float] | None = None,
+    ) -> None:
         self.script = {_key(text): list(answers) for text, answers in (script or {}).items()}
         self.default = default
+        self.fail_from_s = {_key(text): t for text, t in (fail_from_s or {}).items()}
         self.calls: list[tuple[float | None, list[str]]] = []
         self.asked: dict[str, int] = {}
 
@@ -64,7 +78,11 @@ class ScriptedDetector:
             count = self.asked.get(key, 0)
             self.asked[key] = count + 1
             script = self.script.get(key, [])
-            answers.append(script[count] if count < len(script) else self.default)
+            answer = script[count] if count < len(script) else self.default
+            t_s = getattr(observation, "t_s", None)
+            if key in self.fail_from_s and t_s is not None and t_s >= self.fail_from_s[key] - TIME_EPSILON_S:
+                answer = False
+            answers.append(answer)
         return answers
 
     def __repr__(self) -> str:
@@ -79,10 +97,15 @@ def make_symbolic_episode(
     world: SymbolicWorld | None = None,
     task: str = "Stack blocks in the order of brown, red, and green",
     limits: EpisodeLimits | None = None,
+    goal_check: Callable[[Any], bool] | None = None,
     **strategy_options: Any,
 ) -> Episode:
     """An episode on the symbolic world, built and set up, ready to tick."""
-    planner = plan if isinstance(plan, ScriptedPlanner) else ScriptedPlanner(plan, actions=SYMBOLIC_SKILLS.actions())
+    planner = (
+        plan
+        if isinstance(plan, ScriptedPlanner)
+        else ScriptedPlanner(plan, actions=SYMBOLIC_SKILLS.actions())
+    )
     shape = STRATEGIES.get(strategy)(SYMBOLIC_SKILLS, **strategy_options)
     oracle = SymbolicOracle()
     episode = Episode(
@@ -93,6 +116,7 @@ def make_symbolic_episode(
         detector=detector if detector is not None else oracle,
         oracle=oracle,
         limits=limits,
+        goal_check=goal_check,
     )
     episode.build()
     return episode
@@ -122,11 +146,11 @@ def statuses(tree: Any) -> dict[str, Status]:
     return result
 
 
-def node(tree: Any, name: str) -> Behaviour:
-    """The first node called ``name`` (pre-order)."""
-    for _, behaviour in pre_order(_root(tree)):
-        if behaviour.name == name:
-            return behaviour
+def node(tree: Any, name: str, occurrence: int = 1) -> Behaviour:
+    """The node called ``name`` (the ``occurrence``-th in pre-order, as ``statuses`` counts them)."""
+    found = [behaviour for _, behaviour in pre_order(_root(tree)) if behaviour.name == name]
+    if len(found) >= occurrence:
+        return found[occurrence - 1]
     names = ", ".join(repr(b.name) for _, b in pre_order(_root(tree)))
     raise AssertionError(f"no node named {name!r}; the tree has {names}")
 
@@ -148,7 +172,12 @@ def assert_statuses(tree: Any, expected: Mapping[str, Status | str]) -> None:
 
 
 def tick_until(
-    tree: Any, status: Status | str, *, node_name: str | None = None, max_ticks: int = 1000, step_world: bool = True
+    tree: Any,
+    status: Status | str,
+    *,
+    node_name: str | None = None,
+    max_ticks: int = 1000,
+    step_world: bool = True,
 ) -> int:
     """Tick (and, for an ``Episode``, step its world) until the root, or ``node_name``, has
     ``status``; return the number of ticks taken. Fails with the tree printed after ``max_ticks``."""
@@ -157,7 +186,9 @@ def tick_until(
         if isinstance(tree, Episode):
             ended = tree.tick()
         else:
-            tree.tick() if hasattr(tree, "tick") and not isinstance(tree, Behaviour) else _root(tree).tick_once()
+            tree.tick() if hasattr(tree, "tick") and not isinstance(tree, Behaviour) else _root(
+                tree
+            ).tick_once()
             ended = False
         target = node(tree, node_name) if node_name is not None else _root(tree)
         if target.status == want:

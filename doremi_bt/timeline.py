@@ -24,7 +24,9 @@ def format_timeline(events: Iterable[dict[str, Any]]) -> list[str]:
             lines.append(_row(t, f"start  {event['step']}"))
         elif kind == "skill_ended":
             outcome = event["outcome"]
-            text = {"succeeded": "done  ", "failed": "FAILED", "aborted": "ABORT "}[outcome] + f" {event['step']}"
+            text = {"succeeded": "done  ", "failed": "FAILED", "aborted": "ABORT "}[
+                outcome
+            ] + f" {event['step']}"
             if outcome == "failed" and event.get("message"):
                 text += f" ({event['message']})"
             if "reaction_latency_s" in event:
@@ -42,7 +44,9 @@ def format_timeline(events: Iterable[dict[str, Any]]) -> list[str]:
         elif kind == "disturbance":
             lines.append(_row(t, f"world: {event['description']}"))
         elif kind == "replan":
-            lines.append(_row(t, f"replan #{event['number']} ({event['reason']}) {' '.join(event['feedback'])}"))
+            lines.append(
+                _row(t, f"replan #{event['number']} ({event['reason']}) {' '.join(event['feedback'])}")
+            )
             lines.extend(f"             {line}" for line in str(event["plan"]).splitlines())
         elif kind == "error":
             lines.append(_row(t, f"error: {event['message']}"))

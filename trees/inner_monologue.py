@@ -22,7 +22,9 @@ class InnerMonologue(Strategy):
         children: list[Behaviour] = []
         for index, step in enumerate(steps, start=start_index):
             leaf = skill_leaf(step, index, self.skills)
-            after = ReplanAfterStep(step.constraints, f"After {leaf.step_label}", self.feedback_source)
+            after = ReplanAfterStep(
+                step.constraints, f"After {leaf.step_label}", self.feedback_source, skill=leaf
+            )
             children += [leaf, after]
         return py_trees.composites.Sequence(name="Plan", memory=True, children=children)
 
@@ -30,7 +32,9 @@ class InnerMonologue(Strategy):
         return self.plan_tree([step], index)
 
     def root(self, plan: Behaviour) -> Behaviour:
-        return py_trees.composites.Selector(self.title, memory=False, children=[plan, Replan(source=self.feedback_source)])
+        return py_trees.composites.Selector(
+            self.title, memory=False, children=[plan, Replan(source=self.feedback_source)]
+        )
 
 
 class InnerMonologueOracle(InnerMonologue):

@@ -32,4 +32,6 @@ class PeriodicReplan(Strategy):
             policy=ParallelPolicy.SuccessOnOne(),
             children=[plan, ReplanTimer(self.period_s)],
         )
-        return py_trees.composites.Selector(self.title, memory=False, children=[running, Replan(describe_scene=True)])
+        return py_trees.composites.Selector(
+            self.title, memory=False, children=[running, Replan(describe_scene=True)]
+        )

@@ -50,9 +50,13 @@ class Retry(Strategy):
         for unit in retry_units(steps):
             leaves = [skill_leaf(step, index + i, self.skills) for i, step in enumerate(unit)]
             last_label = step_label(unit[-1], index + len(unit) - 1, self.skills)
-            check = SuccessCheck(unit[-1].constraints, name=f"Succeeded {last_label}?")
-            attempt = py_trees.composites.Sequence(f"Attempt {leaves[0].step_label}", memory=True, children=[*leaves, check])
-            children.append(py_trees.decorators.Retry(f"Retry x{self.max_attempts}", attempt, self.max_attempts))
+            check = SuccessCheck(unit[-1].constraints, f"Succeeded {last_label}?", skill=leaves[-1])
+            attempt = py_trees.composites.Sequence(
+                f"Attempt {leaves[0].step_label}", memory=True, children=[*leaves, check]
+            )
+            children.append(
+                py_trees.decorators.Retry(f"Retry x{self.max_attempts}", attempt, self.max_attempts)
+            )
             index += len(unit)
         return py_trees.composites.Sequence(name="Plan", memory=True, children=children)
 

@@ -1,0 +1,157 @@
+"""Constraint conditions: one batched detector call per period, held verdicts, the synchronise
+trap, pending and ended constraints, and detectors that misbehave."""
+
+import py_trees
+import pytest
+from py_trees.common import ParallelPolicy, Status
+
+from doremi_bt.clock import ManualClock
+from doremi_bt.condition import ConstraintCondition, StepMonitor
+from doremi_bt.detector import Verdict, to_verdicts
+from doremi_bt.errors import DetectorError
+from doremi_bt.plan import Constraint
+from doremi_bt.testing import ScriptedDetector, assert_statuses, make_symbolic_episode, node
+
+TWO_STEPS = """
+(1) Pick the red block, [Constraint: The robot is holding red block, the brown block is on the table],
+(2) Place the red block on the brown block, [Constraint: The robot is holding red block, the red block is on the brown block],
+"""
+
+
+def test_detector_is_asked_every_period_with_all_constraints_in_one_call(ticks):
+    detector = ScriptedDetector()
+    episode = make_symbolic_episode(TWO_STEPS, detector=detector)
+    ticks(episode, 21)  # t = 0.00 .. 1.00 s: the pick runs for 1 s and succeeds on tick 21
+    times = [round(t, 2) for t, _ in detector.calls]
+    assert times == [0.0, 0.2, 0.4, 0.6, 0.8, 1.0, 1.0]  # the last: the place's first query
+    assert detector.calls[0][1] == ["The robot is holding red block", "the brown block is on the table"]
+    assert detector.calls[-1][1] == ["The robot is holding red block", "the red block is on the brown block"]
+    assert episode.detector_queries == 7
+
+
+class NaiveCondition(py_trees.behaviour.Behaviour):
+    """A condition that returns SUCCESS while its constraint holds: the synchronise trap."""
+
+    def __init__(self, monitor, constraint):
+        super().__init__(f"naive {constraint.text}?")
+        self.monitor, self.constraint = monitor, constraint
+
+    def update(self):
+        return Status.SUCCESS if self.monitor.verdict(self.constraint).satisfied else Status.FAILURE
+
+
+def _parallel_with(condition_factory, synchronise):
+    clock = ManualClock()
+    detector = ScriptedDetector()
+    constraint = Constraint("The robot is holding red block")
+    monitor = StepMonitor([constraint], "(1) Pick the red block")
+    skill = py_trees.behaviours.Running("skill")
+    condition = condition_factory(monitor, constraint)
+    parallel = py_trees.composites.Parallel(
+        "step",
+        policy=ParallelPolicy.SuccessOnSelected([skill], synchronise=synchronise),
+        children=[skill, condition],
+    )
+    monitor.bind(detector=detector, clock=clock)
+    for _ in range(10):  # 2 s of ticks at 0.2 s
+        parallel.tick_once()
+        clock.advance(0.2)
+    return detector
+
+
+def test_the_synchronise_trap_and_how_our_conditions_avoid_it():
+    # py_trees' default synchronise=True skips a child once it returned SUCCESS: asked once only.
+    trapped = _parallel_with(NaiveCondition, synchronise=True)
+    assert len(trapped.calls) == 1
+    # Our conditions return RUNNING while satisfied and the compiler uses synchronise=False.
+    ours = _parallel_with(lambda m, c: ConstraintCondition(c, m), synchronise=False)
+    assert len(ours.calls) == 10
+    # Even under synchronise=True, a RUNNING condition keeps being ticked.
+    assert len(_parallel_with(lambda m, c: ConstraintCondition(c, m), synchronise=True).calls) == 10
+
+
+def test_verdict_is_held_between_queries():
+    clock = ManualClock()
+    detector = ScriptedDetector({"c": [True, False]})
+    monitor = StepMonitor([Constraint("c")], "step", period_s=0.2)
+    monitor.bind(detector=detector, clock=clock)
+    condition = ConstraintCondition(Constraint("c"), monitor)
+    for t in (0.0, 0.05, 0.1, 0.15):
+        clock.now_s = t
+        condition.tick_once()
+        assert condition.status == Status.RUNNING  # held "yes" from t = 0
+    clock.now_s = 0.2
+    condition.tick_once()
+    assert condition.status == Status.FAILURE
+    assert len(detector.calls) == 2
+
+
+def test_pending_constraint_of_the_skills_own_effect(ticks):
+    # The oracle says "not holding" until the pick grasps at 0.5 s: pending, not violated.
+    episode = make_symbolic_episode("(1) Pick the red block, [Constraint: The robot is holding red block],")
+    ticks(episode, 5)
+    condition = node(episode, "The robot is holding red block?")
+    assert condition.status == Status.RUNNING and condition.feedback_message.startswith("pending")
+    ticks(episode, 30)
+    assert episode.success and not episode.violations
+
+
+def test_final_check_catches_an_effect_that_never_happened(ticks):
+    # The pick reports success but the detector never sees the block held.
+    detector = ScriptedDetector(default=False)
+    episode = make_symbolic_episode(
+        "(1) Pick the red block, [Constraint: The robot is holding red block],", detector=detector
+    )
+    episode.limits = episode.limits.__class__(max_replans=0)
+    ticks(episode, 40)
+    assert [v.t_s for v in episode.violations] == [1.0]
+    assert "replanning budget of 0" in episode.failure_reason
+
+
+def test_place_stops_watching_the_grasp_it_releases(ticks):
+    episode = make_symbolic_episode(TWO_STEPS)
+    ticks(episode, 60)
+    assert episode.success and not episode.violations
+    assert node(episode, "The robot is holding red block?", 2).feedback_message == "ended by the skill"
+
+
+class Throwing:
+    def detect(self, observation, constraints):
+        raise RuntimeError("camera unplugged")
+
+
+def test_a_detector_that_throws_ends_the_episode_with_a_clear_reason_and_keeps_the_record(ticks):
+    episode = make_symbolic_episode(TWO_STEPS, detector=Throwing())
+    ticks(episode, 5)
+    assert episode.finished and not episode.success
+    assert "camera unplugged" in episode.failure_reason
+    assert "(1) Pick the red block" in episode.failure_reason
+    assert [e["kind"] for e in episode.events.events][:3] == ["plan", "tree", "skill_started"]
+    assert node(episode, "pick(red block)").status == Status.INVALID  # halted, robot safe
+    record = episode.finalise()
+    assert record.failure_reason == episode.failure_reason
+
+
+@pytest.mark.parametrize(
+    ("answers", "message"),
+    [
+        ([True], "answered 1 time"),
+        ([0.3, "yes"], "expected a probability"),
+        ([1.5, True], "expected a probability"),
+        ("no", "sequence"),
+    ],
+)
+def test_unusable_answers_are_rejected(answers, message):
+    with pytest.raises(DetectorError, match=message):
+        to_verdicts(answers, [Constraint("a"), Constraint("b")])
+
+
+def test_probabilities_become_verdicts_at_the_threshold():
+    verdicts = to_verdicts([0.7, 0.2], [Constraint("a"), Constraint("b")], threshold=0.5)
+    assert verdicts == [Verdict(True, 0.7), Verdict(False, 0.2)]
+
+
+def test_statuses_helper_reports_the_whole_tree_on_mismatch():
+    episode = make_symbolic_episode(TWO_STEPS)
+    with pytest.raises(AssertionError, match="DoReMi"):
+        assert_statuses(episode, {"Replan": "R"})

@@ -1,0 +1,100 @@
+"""Facts behind constraint sentences, and the rule planner's recovery from feedback alone."""
+
+import pytest
+
+from doremi_bt.errors import PlannerError, PlanParseError
+from doremi_bt.facts import Fact, negate_sentence, parse_fact, require_fact
+from doremi_bt.plan import Feedback, render_step
+from doremi_bt.planner import ExecutedStep, rollout
+from doremi_bt.rule_planner import RulePlanner
+
+STACK = "Stack blocks in the order of brown, red, and green"
+
+
+@pytest.mark.parametrize(
+    ("text", "fact"),
+    [
+        ("The robot is holding red block", Fact("holding", ("red block",))),
+        ("the robot is not holding the red block", Fact("holding", ("red block",), negated=True)),
+        ("The red block is on the brown block", Fact("on", ("red block", "brown block"))),
+        ("the red block is not on top of the brown block.", Fact("on", ("red block", "brown block"), True)),
+        ("The red block is in the fixture", Fact("in", ("red block", "fixture"))),
+        ("The path in front is clear", Fact("path_clear", ())),
+    ],
+)
+def test_parse_fact(text, fact):
+    assert parse_fact(text) == fact
+
+
+def test_negation_round_trips_through_sentences():
+    assert negate_sentence("The red block is on the brown block") == "the red block is not on the brown block"
+    assert negate_sentence("the robot is not holding red block") == "the robot is holding red block"
+    assert negate_sentence("The lid is open") == "the lid is not open"
+    assert parse_fact(Fact("on", ("a block", "b block"), True).sentence()) == Fact(
+        "on", ("a block", "b block"), True
+    )
+
+
+def test_require_fact_lists_forms():
+    with pytest.raises(PlanParseError, match="The robot is holding <obj>"):
+        require_fact("the vibes are good")
+
+
+def plan_texts(history=(), feedback=()):
+    steps = rollout(RulePlanner(), STACK, history, feedback, max_steps=20)
+    return [render_step(s) for s in steps]
+
+
+def test_plans_the_papers_stack():
+    assert plan_texts() == [
+        "Pick the red block, [Constraint: The robot is holding red block],",
+        "Place the red block on the brown block, [Constraint: The robot is holding red block, "
+        "the red block is on the brown block],",
+        "Pick the green block, [Constraint: The robot is holding green block, the red block is on the brown block],",
+        "Place the green block on the red block, [Constraint: The robot is holding green block, "
+        "the green block is on the red block, the red block is on the brown block],",
+    ]
+
+
+def test_recovers_from_a_drop_using_only_feedback():
+    steps = rollout(RulePlanner(), STACK, (), (), 20)
+    history = [
+        ExecutedStep(steps[0], "succeeded"),
+        ExecutedStep(steps[1], "aborted", (Feedback("the robot is not holding red block"),)),
+    ]
+    assert plan_texts(history)[0].startswith("Pick the red block")
+
+
+def test_recovers_from_a_collapsed_tower():
+    steps = rollout(RulePlanner(), STACK, (), (), 20)
+    history = [
+        ExecutedStep(steps[0], "succeeded"),
+        ExecutedStep(steps[1], "succeeded"),
+        ExecutedStep(steps[2], "aborted"),
+    ]
+    feedback = (Feedback("the red block is not on the brown block, the robot is holding green block"),)
+    texts = plan_texts(history, feedback)
+    # Put the held green block down, then rebuild from red.
+    assert texts[0].startswith("Place the green block on the table")
+    assert texts[1].startswith("Pick the red block")
+    assert texts[2].startswith("Place the red block on the brown block")
+
+
+def test_scene_description_is_a_closed_world():
+    feedback = (Feedback("the red block is on the brown block", "Scene description"),)
+    texts = plan_texts((), feedback)
+    assert texts[0].startswith("Pick the green block")
+
+
+def test_pick_place_instruction():
+    steps = rollout(RulePlanner(), "Put the red block in the fixture", (), (), 5)
+    assert [render_step(s) for s in steps] == [
+        "Pick the red block, [Constraint: The robot is holding red block],",
+        "Place the red block on the fixture, [Constraint: The robot is holding red block, "
+        "the red block is in the fixture],",
+    ]
+
+
+def test_unknown_instruction_says_what_is_accepted():
+    with pytest.raises(PlannerError, match="Stack blocks in the order of"):
+        RulePlanner().next_step("make me a sandwich", (), ())
