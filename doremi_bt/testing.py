@@ -19,7 +19,7 @@ from py_trees.common import Status
 from doremi_bt.clock import TIME_EPSILON_S, ManualClock, SimClock
 from doremi_bt.episode import Episode, EpisodeLimits, pre_order
 from doremi_bt.plan import Constraint
-from doremi_bt.planner import ScriptedPlanner
+from doremi_bt.planner import Planner, ScriptedPlanner
 from doremi_bt.registry import STRATEGIES
 from doremi_bt.symbolic import SYMBOLIC_SKILLS, SymbolicOracle, SymbolicWorld
 from doremi_bt.tree import EpisodeTree
@@ -90,7 +90,7 @@ class ScriptedDetector:
 
 
 def make_symbolic_episode(
-    plan: str | ScriptedPlanner,
+    plan: str | Planner,
     *,
     strategy: str = "doremi",
     detector: Any = None,
@@ -100,12 +100,9 @@ def make_symbolic_episode(
     goal_check: Callable[[Any], bool] | None = None,
     **strategy_options: Any,
 ) -> Episode:
-    """An episode on the symbolic world, built and set up, ready to tick."""
-    planner = (
-        plan
-        if isinstance(plan, ScriptedPlanner)
-        else ScriptedPlanner(plan, actions=SYMBOLIC_SKILLS.actions())
-    )
+    """An episode on the symbolic world, built and set up, ready to tick. ``plan`` is plan text
+    (run by a ``ScriptedPlanner``) or any planner."""
+    planner = ScriptedPlanner(plan, actions=SYMBOLIC_SKILLS.actions()) if isinstance(plan, str) else plan
     shape = STRATEGIES.get(strategy)(SYMBOLIC_SKILLS, **strategy_options)
     oracle = SymbolicOracle()
     episode = Episode(
