@@ -128,6 +128,7 @@ class Episode:
         self._reported_violations = 0
         self._violation_context: dict[str, bool] = {}
         self._seen_disturbances = 0
+        self._nodes: list[Behaviour] = []
         self.replans = 0
         self.recoveries = 0
         self.detector_queries = 0
@@ -410,11 +411,13 @@ class Episode:
         return repr(failed[0].name) if failed else repr(self.tree.root.name)
 
     def _status_string(self) -> str:
-        assert self.tree is not None
-        return "".join(STATUS_LETTER[node.status] for _, node in pre_order(self.tree.root))
+        # The node list only changes when the plan is swapped; _log_tree refreshes it then.
+        return "".join([STATUS_LETTER[node.status] for node in self._nodes])
 
     def _log_tree(self, reason: str) -> None:
         assert self.tree is not None
+        ordered = pre_order(self.tree.root)
+        self._nodes = [node for _, node in ordered]
         nodes = [
             {
                 "name": node.name,
@@ -422,6 +425,6 @@ class Episode:
                 "depth": depth,
                 "status": STATUS_LETTER[node.status],
             }
-            for depth, node in pre_order(self.tree.root)
+            for depth, node in ordered
         ]
         self.emit("tree", reason=reason, tick=self.tree.count, nodes=nodes)

@@ -22,11 +22,23 @@ PLAN = """(1) Pick the red block, [Constraint: The robot is holding red block],
 
 
 def test_run_prints_a_timeline_and_one_json_object_last(tmp_path, capsys):
-    code = main(["run", "symbolic-stack", "--seed", "0", "--dump-dir", str(tmp_path), "--json", "--no-images"])
+    code = main(
+        ["run", "symbolic-stack", "--seed", "0", "--dump-dir", str(tmp_path), "--json", "--no-images"]
+    )
     out = capsys.readouterr().out.strip().splitlines()
     record = json.loads(out[-1])
     assert code == (0 if record["success"] else 1)
-    for key in ("task", "strategy", "seed", "success", "exec_time_s", "replans", "detector_queries", "violations", "failure_reason"):
+    for key in (
+        "task",
+        "strategy",
+        "seed",
+        "success",
+        "exec_time_s",
+        "replans",
+        "detector_queries",
+        "violations",
+        "failure_reason",
+    ):
         assert key in record
     assert any("start  (1) Pick the red block" in line for line in out)
     assert any(line.startswith("result: ") for line in out)

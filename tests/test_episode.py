@@ -41,7 +41,9 @@ def test_time_limit_stops_the_episode_and_halts_the_skill():
 def test_reaction_latency_runs_from_the_world_event_to_the_abort():
     world = SymbolicWorld()
     world.schedule(1.3, "drop", "red block")  # during the place
-    episode = make_symbolic_episode(RulePlanner(), world=world, task="Stack blocks in the order of brown, and red")
+    episode = make_symbolic_episode(
+        RulePlanner(), world=world, task="Stack blocks in the order of brown, and red"
+    )
     record = episode.run()
     assert record.success
     assert record.violations[0]["t_s"] == pytest.approx(1.4)  # the next detector period
@@ -56,7 +58,10 @@ def test_planner_errors_fail_the_episode_but_keep_the_record(tmp_path):
                 raise PlannerError("the model server went away")
             return ScriptedPlanner(PLAN).next_step(task, history, feedback)
 
-    episode = make_symbolic_episode(ScriptedPlanner(PLAN), detector=ScriptedDetector({"the red block is on the brown block": [True, False]}))
+    episode = make_symbolic_episode(
+        ScriptedPlanner(PLAN),
+        detector=ScriptedDetector({"the red block is on the brown block": [True, False]}),
+    )
     episode.planner = Broken()
     record = episode.run()
     assert not record.success and "model server went away" in record.failure_reason
@@ -65,7 +70,11 @@ def test_planner_errors_fail_the_episode_but_keep_the_record(tmp_path):
 
 @pytest.mark.parametrize("seed", [0, 3])
 def test_same_seed_same_episode(tmp_path, seed):
-    spec = {"task": "symbolic-stack", "seed": seed, "task_options": {"drop_prob_per_s": 0.5, "slip_prob": 0.4}}
+    spec = {
+        "task": "symbolic-stack",
+        "seed": seed,
+        "task_options": {"drop_prob_per_s": 0.5, "slip_prob": 0.4},
+    }
     first = run(RunSpec(**spec, dump_dir=tmp_path / "a", images=False))
     second = run(RunSpec(**spec, dump_dir=tmp_path / "b", images=False))
     assert first.to_dict() == second.to_dict()
@@ -74,7 +83,13 @@ def test_same_seed_same_episode(tmp_path, seed):
 
 def test_different_seeds_differ():
     records = {
-        json.dumps(run(RunSpec(task="symbolic-stack", seed=s, task_options={"drop_prob_per_s": 0.5, "slip_prob": 0.4})).to_dict()["disturbances"])
+        json.dumps(
+            run(
+                RunSpec(
+                    task="symbolic-stack", seed=s, task_options={"drop_prob_per_s": 0.5, "slip_prob": 0.4}
+                )
+            ).to_dict()["disturbances"]
+        )
         for s in range(5)
     }
     assert len(records) > 1
@@ -110,7 +125,7 @@ def test_bad_values_are_refused():
         run(RunSpec(task="symbolic-stack", task_options={"blocks": 9}))
     with pytest.raises(ConfigError, match="does not take"):
         run(RunSpec(task="symbolic-stack", task_options={"wind_speed": 3}))
-    with pytest.raises(ConfigError, match="steps of 0.05"):
+    with pytest.raises(ConfigError, match=r"steps of 0\.05"):
         SimClock(0.05).advance(0.1)
     with pytest.raises(ConfigError, match="cannot go back"):
         clock = ManualClock(1.0)
