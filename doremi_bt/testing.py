@@ -177,22 +177,37 @@ def tick_until(
     step_world: bool = True,
 ) -> int:
     """Tick (and, for an ``Episode``, step its world) until the root, or ``node_name``, has
-    ``status``; return the number of ticks taken. Fails with the tree printed after ``max_ticks``."""
+    ``status``; return the number of ticks taken. A node that reaches the status on the tick its
+    plan is swapped out counts. Fails with the tree printed after ``max_ticks``."""
     want = LETTERS[status] if isinstance(status, str) else status
-    for count in range(1, max_ticks + 1):
-        if isinstance(tree, Episode):
-            ended = tree.tick()
-        else:
-            tree.tick() if hasattr(tree, "tick") and not isinstance(tree, Behaviour) else _root(
-                tree
-            ).tick_once()
+    seen_before_swap: list[Status] = []
+
+    def watch_swap(episode_tree: EpisodeTree, reason: str) -> None:
+        if reason.startswith("before-") and node_name is not None:
+            found = [b for _, b in pre_order(episode_tree.root) if b.name == node_name]
+            seen_before_swap.extend(b.status for b in found)
+
+    episode_tree = tree.tree if isinstance(tree, Episode) else tree if isinstance(tree, EpisodeTree) else None
+    if episode_tree is not None:
+        episode_tree.plan_changed.append(watch_swap)
+    try:
+        for count in range(1, max_ticks + 1):
             ended = False
-        target = node(tree, node_name) if node_name is not None else _root(tree)
-        if target.status == want:
-            return count
-        if ended:
-            break
-        if isinstance(tree, Episode) and step_world:
-            tree.step_world()
+            if isinstance(tree, Episode):
+                ended = tree.tick()
+            elif isinstance(tree, Behaviour):
+                tree.tick_once()
+            else:
+                tree.tick()
+            target = node(tree, node_name) if node_name is not None else _root(tree)
+            if target.status == want or want in seen_before_swap:
+                return count
+            if ended:
+                break
+            if isinstance(tree, Episode) and step_world:
+                tree.step_world()
+    finally:
+        if episode_tree is not None:
+            episode_tree.plan_changed.remove(watch_swap)
     text = py_trees.display.unicode_tree(_root(tree), show_status=True)
     raise AssertionError(f"{node_name or 'root'} did not reach {want.name} within {max_ticks} ticks\n{text}")
