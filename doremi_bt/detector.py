@@ -65,3 +65,73 @@ def to_verdicts(
                 f"or a bool"
             )
     return verdicts
+
+
+# The paper's VLM confusion counts (appendix): (task, phase) -> (tp, fn, fp, tn), where
+# "positive" means the constraint is satisfied and the detector said Yes.
+PAPER_CONFUSION = {
+    ("obstacle", "before_finetune"): (120, 5, 0, 14),
+    ("move_box", "before_finetune"): (140, 0, 6, 22),
+    ("prepare_food", "before_finetune"): (78, 27, 8, 25),
+    ("obstacle", "after_finetune"): (121, 4, 0, 14),
+    ("move_box", "after_finetune"): (140, 0, 2, 26),
+    ("prepare_food", "after_finetune"): (99, 6, 1, 32),
+}
+
+
+@dataclass(frozen=True)
+class ConfusionRates:
+    """How often a detector says Yes: ``tpr`` when the constraint holds, ``fpr`` when it does not."""
+
+    tpr: float = 1.0
+    fpr: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name, value in (("tpr", self.tpr), ("fpr", self.fpr)):
+            if not 0.0 <= value <= 1.0:
+                raise DetectorError(f"confusion rate {name} must be in [0, 1], got {value!r}")
+
+    @classmethod
+    def from_counts(cls, tp: int, fn: int, fp: int, tn: int) -> ConfusionRates:
+        return cls(tp / (tp + fn), fp / (fp + tn))
+
+    @classmethod
+    def parse(cls, spec: str) -> ConfusionRates:
+        """``"tpr=0.95,fpr=0.05"`` or a row of the paper's table: ``"prepare_food/before_finetune"``."""
+        text = spec.strip()
+        if "/" in text:
+            task, _, phase = text.partition("/")
+            if (task, phase) not in PAPER_CONFUSION:
+                known = ", ".join(f"{t}/{p}" for t, p in PAPER_CONFUSION)
+                raise DetectorError(f"no confusion counts for {text!r}; known: {known}")
+            return cls.from_counts(*PAPER_CONFUSION[(task, phase)])
+        values: dict[str, float] = {}
+        for part in text.split(","):
+            key, sep, value = part.partition("=")
+            if not sep or key.strip() not in ("tpr", "fpr"):
+                raise DetectorError(f"confusion spec {spec!r} must look like 'tpr=0.95,fpr=0.05' or 'TASK/PHASE'")
+            try:
+                values[key.strip()] = float(value)
+            except ValueError:
+                raise DetectorError(f"confusion rate {part!r} is not a number") from None
+        return cls(**values)
+
+
+class NoisyDetector:
+    """Wraps a detector (an oracle) with a confusion model drawn from the episode's generator."""
+
+    def __init__(self, inner: Detector, rates: ConfusionRates, rng: Any) -> None:
+        self.inner = inner
+        self.rates = rates
+        self.rng = rng
+
+    def detect(self, observation: Any, constraints: Sequence[Constraint]) -> list[Verdict]:
+        truths = to_verdicts(self.inner.detect(observation, constraints), constraints)
+        draws = self.rng.random(len(truths))
+        return [
+            Verdict(bool(draw < (self.rates.tpr if truth.satisfied else self.rates.fpr)))
+            for truth, draw in zip(truths, draws, strict=True)
+        ]
+
+    def __repr__(self) -> str:
+        return f"NoisyDetector({self.inner!r}, tpr={self.rates.tpr:.3f}, fpr={self.rates.fpr:.3f})"

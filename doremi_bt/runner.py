@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from doremi_bt.condition import DEFAULT_PERIOD_S
-from doremi_bt.detector import Detector
+from doremi_bt.detector import ConfusionRates, Detector, NoisyDetector
 from doremi_bt.dumps import write_tree_dumps
 from doremi_bt.episode import Episode, EpisodeLimits, EpisodeRecord
 from doremi_bt.errors import ConfigError, DoremiError
@@ -68,9 +68,9 @@ def split_spec(spec: str) -> tuple[str, str]:
 def make_detector(spec: str, task: Task, world: Any, rng: np.random.Generator) -> Detector:
     name, argument = split_spec(spec)
     if name == "oracle":
-        if argument:
-            raise ConfigError(f"the oracle detector takes no argument, got {spec!r}")
-        return task.oracle(world, rng)
+        oracle = task.oracle(world, rng)
+        # "oracle:tpr=0.9,fpr=0.1" or "oracle:prepare_food/before_finetune": a confused oracle.
+        return NoisyDetector(oracle, ConfusionRates.parse(argument), rng) if argument else oracle
     factory = DETECTORS.get(name)
     detector: Detector = factory(argument, task=task, world=world, rng=rng)
     return detector

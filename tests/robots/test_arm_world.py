@@ -63,13 +63,14 @@ def test_config_defaults_and_substeps() -> None:
     assert config.block_colors == ("brown", "red", "green")
     assert config.substeps == 12
     assert ArmWorldConfig(control_dt_s=1 / 240).substeps == 1
-    assert ArmWorldConfig(block_colors=("brown", "red", "green", "blue", "yellow")).block_colors[-1] == "yellow"
+    assert (
+        ArmWorldConfig(block_colors=("brown", "red", "green", "blue", "yellow")).block_colors[-1] == "yellow"
+    )
 
 
 def test_use_before_reset_is_a_world_error() -> None:
-    with ArmWorld() as w:
-        with pytest.raises(WorldError, match="reset"):
-            w.step()
+    with ArmWorld() as w, pytest.raises(WorldError, match="reset"):
+        w.step()
     with pytest.raises(WorldError, match="closed"):
         w.reset(np.random.default_rng(0))
 
@@ -116,7 +117,7 @@ def test_same_seed_same_calls_gives_bit_identical_state() -> None:
 def test_unknown_names_list_the_known_ones(world: ArmWorld) -> None:
     world.reset(np.random.default_rng(0))
     assert world.object_names() == ("brown block", "red block", "green block", "fixture")
-    with pytest.raises(UnknownNameError, match="known objects: .*'red block'"):
+    with pytest.raises(UnknownNameError, match=r"known objects: .*'red block'"):
         world.object_position("purple block")
     with pytest.raises(UnknownNameError, match="purple"):
         world.schedule_knock("purple block", 1.0)

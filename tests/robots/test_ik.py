@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import tempfile
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from doremi_bt.errors import ConfigError
 from robots.arm_world import HOME_Q, WORKSPACE_X_M, WORKSPACE_Y_M
+from robots.assets import TOOL_FRAME, ur5_assets
 from robots.ik import IK_BACKENDS, IKResult, IKSolver, MinkIK, PinocchioIK, Pose, make_ik
 
 POSITION_OK_M = 1e-3  # [m]
@@ -42,6 +46,18 @@ def assert_reaches(solver: IKSolver, target: Pose, result: IKResult) -> None:
     assert pos_err <= POSITION_OK_M and rot_err <= ORIENTATION_OK_RAD, (pos_err, rot_err)
     assert abs(result.position_error_m - pos_err) < 1e-6
     assert np.all(result.q >= solver.lower - 1e-9) and np.all(result.q <= solver.upper + 1e-9)
+
+
+def test_assets_are_processed_into_the_cache() -> None:
+    assets = ur5_assets()
+    repo = Path(__file__).resolve().parents[2]
+    assert Path(tempfile.gettempdir()) in assets.urdf_path.parents
+    assert repo not in assets.urdf_path.parents
+    urdf = assets.urdf_path.read_text()
+    assert "package://" not in urdf and ".dae" not in urdf
+    assert f'link name="{TOOL_FRAME}"' in urdf
+    mjcf = assets.mjcf_path.read_text()
+    assert f'site name="{TOOL_FRAME}"' in mjcf and "visual" not in mjcf.lower()
 
 
 def test_backends_satisfy_the_protocol(solvers: dict[str, IKSolver]) -> None:
@@ -92,12 +108,14 @@ def test_unreachable_target_reports_not_converged(solvers: dict[str, IKSolver]) 
 
 
 def test_pose_accepts_quaternion_and_is_read_only() -> None:
-    pose = Pose([0.1, 0.2, 0.3], [0.0, 0.0, np.sin(np.pi / 4), np.cos(np.pi / 4)])  # 90 deg about z
+    pose = Pose(
+        np.array([0.1, 0.2, 0.3]), np.array([0.0, 0.0, np.sin(np.pi / 4), np.cos(np.pi / 4)])
+    )  # 90 deg about z
     np.testing.assert_allclose(pose.rotation, [[0, -1, 0], [1, 0, 0], [0, 0, 1]], atol=1e-12)
     with pytest.raises(ValueError):
         pose.position[0] = 1.0
     with pytest.raises(ConfigError, match="3x3"):
-        Pose([0, 0, 0], np.eye(2))
+        Pose(np.zeros(3), np.eye(2))
     assert "Pose(position=[0.1000, 0.2000, 0.3000] m" in repr(pose)
 
 

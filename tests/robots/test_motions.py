@@ -99,7 +99,7 @@ def test_halt_mid_pick_holds_the_arm(world: ArmWorld) -> None:
         assert pick.advance() == "failed"
         world.step()
         assert np.abs(world.arm_joint_positions() - q_halt).max() < 1e-3
-    assert pick.phase == "halted" and "halted while approaching red block" == pick.message
+    assert pick.phase == "halted" and pick.message == "halted while approaching red block"
     assert world.held_object() is None
 
 

@@ -1,0 +1,64 @@
+"""The arm world's ground-truth detector: constraint sentences judged on the simulated state."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+from doremi_bt.errors import DetectorError, UnknownNameError
+from doremi_bt.facts import FACT_FORMS, Fact, parse_fact
+from doremi_bt.plan import Constraint
+from robots import predicates
+from robots.arm_world import ArmObservation, ArmWorld
+
+TABLE = "table"
+TABLE_TOP_Z_M = 0.0  # [m] the table top is the world's z = 0
+
+
+def on_table(world: ArmWorld, block: str) -> bool:
+    """``block`` rests on the table top (not held, not on anything)."""
+    world.check_name(block)
+    return (
+        world.held_object() != block and abs(world.bottom_z(block) - TABLE_TOP_Z_M) <= predicates.ON_Z_TOL_M
+    )
+
+
+def evaluate(world: ArmWorld, fact: Fact) -> bool:
+    """Truth of ``fact`` in ``world``; names outside the world raise ``UnknownNameError``."""
+    if fact.predicate == "holding":
+        value = predicates.holding(world, fact.args[0])
+    elif fact.predicate in ("on", "in"):
+        block, below = fact.args
+        value = on_table(world, block) if below == TABLE else predicates.on(world, block, below)
+    else:
+        raise DetectorError(
+            f"the arm oracle cannot judge {fact.predicate!r} facts; it judges holding, on and in"
+        )
+    return value != fact.negated
+
+
+class ArmOracle:
+    """Answers "The robot is holding red block", "The red block is on the brown block", "The red
+    block is in the fixture" from the simulator. A sentence it cannot read is an error, not a Yes."""
+
+    def detect(self, observation: Any, constraints: Sequence[Constraint]) -> list[bool]:
+        world = observation.world if isinstance(observation, ArmObservation) else observation
+        if not isinstance(world, ArmWorld):
+            raise DetectorError(
+                f"ArmOracle needs an ArmObservation or ArmWorld, got {type(observation).__name__}"
+            )
+        answers = []
+        for constraint in constraints:
+            fact = parse_fact(constraint.text)
+            if fact is None:
+                raise DetectorError(
+                    f"the oracle cannot read {constraint.text!r}; accepted forms: {', '.join(FACT_FORMS)}"
+                )
+            try:
+                answers.append(evaluate(world, fact))
+            except UnknownNameError as error:
+                raise DetectorError(f"constraint {constraint.text!r} names {error}") from None
+        return answers
+
+    def __repr__(self) -> str:
+        return "ArmOracle()"

@@ -1,0 +1,66 @@
+"""Arm skills: pick and place leaves that advance the UR5's motions one control period a tick."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from py_trees.common import Status
+
+from doremi_bt.facts import Fact
+from doremi_bt.skill import SkillLeaf, SkillRegistry
+from robots.motions import Motion, PickMotion, PlaceMotion
+
+_MOTION_STATUS = {"running": Status.RUNNING, "succeeded": Status.SUCCESS, "failed": Status.FAILURE}
+
+
+class _ArmSkill(SkillLeaf):
+    motion: Motion | None = None
+
+    def setup(self, **kwargs: Any) -> None:
+        super().setup(**kwargs)
+        for name in self.args:  # an unknown object fails when the plan is compiled, not mid-run
+            self.world.check_name(name)
+
+    def update(self) -> Status:
+        assert self.motion is not None
+        status = self.motion.advance()
+        self.feedback_message = self.motion.message
+        return _MOTION_STATUS[status]
+
+    def halt(self, new_status: Status) -> None:
+        if self.motion is not None:
+            self.motion.halt()  # hold the arm where it is; a finished motion holds already
+
+
+class ArmPick(_ArmSkill):
+    """Approach the block, descend until the suction grabs it, lift."""
+
+    skill = "pick"
+    template = "Pick the {obj}"
+
+    def start(self) -> None:
+        self.motion = PickMotion(self.world, self.args[0])
+
+    def achieves(self) -> frozenset[Fact]:
+        return frozenset({Fact("holding", (self.args[0],))})
+
+
+class ArmPlace(_ArmSkill):
+    """Carry the held block above the receptacle, lower it, release, retreat."""
+
+    skill = "place"
+    template = "Place the {obj} on the {receptacle}"
+
+    def start(self) -> None:
+        self.motion = PlaceMotion(self.world, *self.args)
+
+    def achieves(self) -> frozenset[Fact]:
+        block, receptacle = self.args
+        return frozenset({Fact("on", (block, receptacle)), Fact("in", (block, receptacle))})
+
+    def ended_facts(self) -> frozenset[Fact]:
+        released = self.motion is not None and self.motion.phase in ("release", "retreat", "done")
+        return frozenset({Fact("holding", (self.args[0],))}) if released else frozenset()
+
+
+ARM_SKILLS = SkillRegistry([ArmPick, ArmPlace], name="arm skills")

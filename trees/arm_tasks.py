@@ -1,0 +1,115 @@
+"""The paper's arm tasks on the pybullet tabletop: pick-and-place into the fixture, and stacking
+blocks in a given order. Goal checks read the simulated state; each has a 20 s limit."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from doremi_bt.detector import Detector
+from doremi_bt.errors import ConfigError
+from doremi_bt.task import Task
+from robots import predicates
+from robots.arm_world import BLOCK_COLORS, ArmWorld, ArmWorldConfig
+from robots.oracle import ArmOracle
+from skills.arm import ARM_SKILLS
+
+KNOCK_KINDS = ("push", "topple")
+
+
+class _ArmTask(Task):
+    skills = ARM_SKILLS
+    time_limit_s = 20.0
+
+    def __init__(
+        self,
+        colors: tuple[str, ...],
+        drop_prob_per_s: float,
+        place_noise_cm: float,
+        ik: str,
+        camera_size_px: int,
+        knock_at_s: float | None,
+        knock_kind: str,
+    ) -> None:
+        # ArmWorldConfig validates the world's values; build one now so bad input fails early.
+        self.config = ArmWorldConfig(
+            block_colors=colors,
+            drop_prob_per_s=float(drop_prob_per_s),
+            place_noise_cm=float(place_noise_cm),
+            ik=ik,
+            camera_size_px=camera_size_px,
+        )
+        if knock_kind not in KNOCK_KINDS:
+            raise ConfigError(f"knock_kind={knock_kind!r} unknown; accepted: {list(KNOCK_KINDS)}")
+        if knock_at_s is not None and not 0 <= knock_at_s <= self.time_limit_s:
+            raise ConfigError(f"knock_at_s={knock_at_s!r} must be in [0, {self.time_limit_s}] s")
+        self.knock_at_s = knock_at_s
+        self.knock_kind = knock_kind
+
+    def make_world(self, rng: np.random.Generator, gui: bool = False) -> ArmWorld:
+        config = self.config if not gui else ArmWorldConfig(**{**self.config.__dict__, "gui": True})
+        world = ArmWorld(config)
+        world.reset(rng)
+        if self.knock_at_s is not None:
+            world.schedule_knock(self.knocked_block(), self.knock_at_s, self.knock_kind)
+        return world
+
+    def knocked_block(self) -> str:
+        return f"{self.config.block_colors[0]} block"
+
+    def oracle(self, world: Any, rng: np.random.Generator) -> Detector:
+        return ArmOracle()
+
+
+class ArmStack(_ArmTask):
+    """Stack blocks in the order of brown, red, and green."""
+
+    name = "stack"
+
+    def __init__(
+        self,
+        blocks: int = 3,
+        order: str | None = None,
+        drop_prob_per_s: float = 0.1,
+        place_noise_cm: float = 2.0,
+        ik: str = "pinocchio",
+        camera_size_px: int = 64,
+        knock_at_s: float | None = None,
+        knock_kind: str = "topple",
+    ) -> None:
+        colors = tuple(c.strip() for c in order.split(",")) if order else tuple(BLOCK_COLORS)[:blocks]
+        if not 2 <= len(colors) <= 4:
+            raise ConfigError(f"a stack takes 2 to 4 blocks, got {len(colors)} ({', '.join(colors)})")
+        super().__init__(colors, drop_prob_per_s, place_noise_cm, ik, camera_size_px, knock_at_s, knock_kind)
+        self.order = tuple(f"{c} block" for c in colors)
+        self.instruction = f"Stack blocks in the order of {', '.join(colors[:-1])}, and {colors[-1]}"
+
+    def goal_reached(self, world: Any) -> bool:
+        tower = zip(self.order, self.order[1:], strict=False)
+        return world.held_object() is None and all(predicates.on(world, top, below) for below, top in tower)
+
+
+class ArmPickPlace(_ArmTask):
+    """Put the red block in the fixture."""
+
+    name = "pick-place"
+
+    def __init__(
+        self,
+        color: str = "red",
+        drop_prob_per_s: float = 0.0,
+        place_noise_cm: float = 0.0,
+        ik: str = "pinocchio",
+        camera_size_px: int = 64,
+        knock_at_s: float | None = None,
+        knock_kind: str = "push",
+    ) -> None:
+        super().__init__(
+            (color,), drop_prob_per_s, place_noise_cm, ik, camera_size_px, knock_at_s, knock_kind
+        )
+        self.block = f"{color} block"
+        self.instruction = f"Put the {self.block} in the fixture"
+
+    def goal_reached(self, world: Any) -> bool:
+        return world.held_object() is None and predicates.in_fixture(world, self.block)
