@@ -109,7 +109,9 @@ class ConfusionRates:
         for part in text.split(","):
             key, sep, value = part.partition("=")
             if not sep or key.strip() not in ("tpr", "fpr"):
-                raise DetectorError(f"confusion spec {spec!r} must look like 'tpr=0.95,fpr=0.05' or 'TASK/PHASE'")
+                raise DetectorError(
+                    f"confusion spec {spec!r} must look like 'tpr=0.95,fpr=0.05' or 'TASK/PHASE'"
+                )
             try:
                 values[key.strip()] = float(value)
             except ValueError:

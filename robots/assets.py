@@ -19,6 +19,7 @@ The UR5 description ships with ``package://`` mesh paths and no end effector. Th
 from __future__ import annotations
 
 import hashlib
+import os
 import sysconfig
 import tempfile
 import xml.etree.ElementTree as ET
@@ -57,7 +58,6 @@ TOOL_MASS_KG = 0.05  # [kg]
 _FLANGE_OFFSET_M = 0.0823  # [m] wrist_3_link origin to flange (tool0), along wrist_3 +y (from the URDF)
 _SOURCE_URDF = "robots/ur_description/urdf/ur5_joint_limited_robot.urdf"  # ±π on every joint
 _PACKAGE_PREFIX = "package://example-robot-data/"
-_ASSET_VERSION = "2"  # bump when the processing below changes
 
 
 @dataclass(frozen=True)
@@ -105,14 +105,14 @@ def _resolve_package_paths(robot: ET.Element, root: Path) -> None:
 
 def _strip_helpers(robot: ET.Element) -> None:
     """Remove ROS-only elements and the helper links that carry nothing a simulator needs."""
-    drop_links = {"world", "ee_link"}
-    drop_joints = {"world_joint", "ee_fixed_joint"}
+    drop = {
+        "gazebo": None,  # None: every element with this tag
+        "transmission": None,
+        "link": {"world", "ee_link"},
+        "joint": {"world_joint", "ee_fixed_joint"},
+    }
     for child in list(robot):
-        if child.tag in ("gazebo", "transmission"):
-            robot.remove(child)
-        elif child.tag == "link" and child.get("name") in drop_links:
-            robot.remove(child)
-        elif child.tag == "joint" and child.get("name") in drop_joints:
+        if child.tag in drop and (drop[child.tag] is None or child.get("name") in (drop[child.tag] or ())):
             robot.remove(child)
 
 
@@ -154,7 +154,9 @@ def _add_suction_tool(robot: ET.Element) -> None:
     joint = ET.SubElement(robot, "joint", name="suction_tool_joint", type="fixed")
     ET.SubElement(joint, "parent", link="wrist_3_link")
     ET.SubElement(joint, "child", link=TOOL_FRAME)
-    ET.SubElement(joint, "origin", xyz=f"0 {_FLANGE_OFFSET_M + TOOL_LENGTH_M:.6f} 0", rpy="-1.5707963267949 0 0")
+    ET.SubElement(
+        joint, "origin", xyz=f"0 {_FLANGE_OFFSET_M + TOOL_LENGTH_M:.6f} 0", rpy="-1.5707963267949 0 0"
+    )
 
 
 def _mujoco_urdf(robot: ET.Element) -> ET.Element:
@@ -188,9 +190,8 @@ def _cache_dir(source: Path) -> Path:
     digest = hashlib.sha256()
     digest.update(source.read_bytes())
     digest.update(str(source).encode())
-    digest.update(
-        f"{_ASSET_VERSION}|{TOOL_LENGTH_M}|{TOOL_RADIUS_M}|{TOOL_MASS_KG}".encode()
-    )
+    digest.update(Path(__file__).read_bytes())  # any change to the processing below rebuilds
+    digest.update(f"{TOOL_LENGTH_M}|{TOOL_RADIUS_M}|{TOOL_MASS_KG}".encode())
     return Path(tempfile.gettempdir()) / "doremi_bt_assets" / digest.hexdigest()[:16]
 
 
@@ -211,13 +212,13 @@ def ur5_assets() -> RobotAssets:
         _stl_visuals(robot)
         _add_suction_tool(robot)
         # Write to temporary names, then rename: concurrent test processes never see half a file.
-        tmp = folder / f"ur5_suction.urdf.{id(robot)}.tmp"
+        tmp = folder / f"ur5_suction.urdf.{os.getpid()}.tmp"
         ET.ElementTree(robot).write(tmp, encoding="utf-8", xml_declaration=True)
         tmp.replace(urdf_path)
-        tmp = folder / f"ur5_suction_mujoco.urdf.{id(robot)}.tmp"
+        tmp = folder / f"ur5_suction_mujoco.urdf.{os.getpid()}.tmp"
         ET.ElementTree(_mujoco_urdf(robot)).write(tmp, encoding="utf-8", xml_declaration=True)
         tmp.replace(mj_urdf_path)
-        tmp_mjcf = folder / f"ur5_suction_mujoco.xml.{id(robot)}.tmp"
+        tmp_mjcf = folder / f"ur5_suction_mujoco.xml.{os.getpid()}.tmp"
         _write_mjcf(mj_urdf_path, tmp_mjcf)
         tmp_mjcf.replace(mjcf_path)
     return RobotAssets(

@@ -175,7 +175,11 @@ class _IterativeIK:
                 q0 = q_init
             else:
                 rng = rng or np.random.default_rng(attempt)  # local and fixed: same call, same answer
-                q0 = np.clip(q_init + rng.normal(0.0, RESTART_SCALE_RAD * attempt, q_init.shape), self.lower, self.upper)
+                q0 = np.clip(
+                    q_init + rng.normal(0.0, RESTART_SCALE_RAD * attempt, q_init.shape),
+                    self.lower,
+                    self.upper,
+                )
             q, pos_err, rot_err, iters, ok = self._descend(target, q0)
             total += iters
             if best is None or pos_err + 0.1 * rot_err < best[1] + 0.1 * best[2]:
@@ -272,7 +276,9 @@ class MinkIK(_IterativeIK):
         self.tool_frame = tool_frame or assets.tool_frame
         if mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, self.tool_frame) < 0:
             names = [self.model.site(i).name for i in range(self.model.nsite)]
-            raise ConfigError(f"tool site {self.tool_frame!r} not in the MuJoCo model; available sites: {names}")
+            raise ConfigError(
+                f"tool site {self.tool_frame!r} not in the MuJoCo model; available sites: {names}"
+            )
         self.configuration = mink.Configuration(self.model)
         self.task = mink.FrameTask(self.tool_frame, "site", position_cost=1.0, orientation_cost=1.0)
         self.limits = [mink.ConfigurationLimit(self.model, gain=0.95)]
