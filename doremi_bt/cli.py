@@ -23,9 +23,15 @@ EXIT_BAD_INPUT = 2
 # CLI flag -> task option; only flags the user gives are passed, and the task rejects what it lacks.
 TASK_FLAGS = {
     "blocks": "blocks",
+    "order": "order",
     "drop_prob": "drop_prob_per_s",
     "place_noise_cm": "place_noise_cm",
     "slip_prob": "slip_prob",
+    "ik": "ik",
+    "camera_size_px": "camera_size_px",
+    "knock_at": "knock_at_s",
+    "knock_kind": "knock_kind",
+    "drop_at": "drop_at_s",
 }
 
 
@@ -75,6 +81,14 @@ def _parser() -> argparse.ArgumentParser:
     run_cmd.add_argument("--drop-prob", type=float, help="probability per second that a held block drops")
     run_cmd.add_argument("--place-noise-cm", type=float, help="uniform [0, n] cm noise on place positions")
     run_cmd.add_argument("--slip-prob", type=float, help="chance a symbolic place slips")
+    run_cmd.add_argument("--order", help="stack order, e.g. 'blue,red,green' (stack)")
+    run_cmd.add_argument("--ik", help="IK back-end: pinocchio | mink (arm tasks)")
+    run_cmd.add_argument("--camera-size-px", type=int, help="detector camera image size (arm tasks)")
+    run_cmd.add_argument("--knock-at", type=float, metavar="S", help="knock the tower over at S seconds")
+    run_cmd.add_argument("--knock-kind", help="push | topple (arm tasks)")
+    run_cmd.add_argument(
+        "--drop-at", type=float, metavar="S", help="drop the held block at S seconds (arm tasks)"
+    )
     run_cmd.add_argument("--strategy-option", action="append", default=[], metavar="KEY=VALUE")
 
     render = commands.add_parser("render", help="compile a plan file and dump its tree")

@@ -10,9 +10,7 @@ from doremi_bt.facts import FACT_FORMS, Fact, parse_fact
 from doremi_bt.plan import Constraint
 from robots import predicates
 from robots.arm_world import ArmObservation, ArmWorld
-
-TABLE = "table"
-TABLE_TOP_Z_M = 0.0  # [m] the table top is the world's z = 0
+from robots.motions import TABLE, TABLE_TOP_Z_M
 
 
 def on_table(world: ArmWorld, block: str) -> bool:

@@ -8,7 +8,7 @@ from py_trees.common import Status
 
 from doremi_bt.facts import Fact
 from doremi_bt.skill import SkillLeaf, SkillRegistry
-from robots.motions import Motion, PickMotion, PlaceMotion
+from robots.motions import TABLE, Motion, PickMotion, PlaceMotion
 
 _MOTION_STATUS = {"running": Status.RUNNING, "succeeded": Status.SUCCESS, "failed": Status.FAILURE}
 
@@ -19,7 +19,8 @@ class _ArmSkill(SkillLeaf):
     def setup(self, **kwargs: Any) -> None:
         super().setup(**kwargs)
         for name in self.args:  # an unknown object fails when the plan is compiled, not mid-run
-            self.world.check_name(name)
+            if name != TABLE:
+                self.world.check_name(name)
 
     def update(self) -> Status:
         assert self.motion is not None

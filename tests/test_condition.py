@@ -164,15 +164,21 @@ def test_confused_oracle_draws_from_the_episode_generator():
     from doremi_bt.symbolic import SymbolicOracle, SymbolicWorld
 
     world = SymbolicWorld()
-    constraints = [Constraint("The red block is on the table")] * 2000 + [Constraint("The robot is holding red block")] * 2000
+    constraints = [Constraint("The red block is on the table")] * 2000 + [
+        Constraint("The robot is holding red block")
+    ] * 2000
     rates = ConfusionRates.parse("prepare_food/before_finetune")
     assert rates.tpr == pytest.approx(78 / 105) and rates.fpr == pytest.approx(8 / 33)
-    answers = NoisyDetector(SymbolicOracle(), rates, np.random.default_rng(1)).detect(world.observe(), constraints)
+    answers = NoisyDetector(SymbolicOracle(), rates, np.random.default_rng(1)).detect(
+        world.observe(), constraints
+    )
     yes_when_true = sum(v.satisfied for v in answers[:2000]) / 2000
     yes_when_false = sum(v.satisfied for v in answers[2000:]) / 2000
     assert yes_when_true == pytest.approx(rates.tpr, abs=0.03)
     assert yes_when_false == pytest.approx(rates.fpr, abs=0.03)
-    again = NoisyDetector(SymbolicOracle(), rates, np.random.default_rng(1)).detect(world.observe(), constraints)
+    again = NoisyDetector(SymbolicOracle(), rates, np.random.default_rng(1)).detect(
+        world.observe(), constraints
+    )
     assert again == answers
     with pytest.raises(DetectorError, match="tpr=0.95"):
         ConfusionRates.parse("accuracy=high")

@@ -31,6 +31,7 @@ class _ArmTask(Task):
         camera_size_px: int,
         knock_at_s: float | None,
         knock_kind: str,
+        drop_at_s: float | None,
     ) -> None:
         # ArmWorldConfig validates the world's values; build one now so bad input fails early.
         self.config = ArmWorldConfig(
@@ -44,8 +45,11 @@ class _ArmTask(Task):
             raise ConfigError(f"knock_kind={knock_kind!r} unknown; accepted: {list(KNOCK_KINDS)}")
         if knock_at_s is not None and not 0 <= knock_at_s <= self.time_limit_s:
             raise ConfigError(f"knock_at_s={knock_at_s!r} must be in [0, {self.time_limit_s}] s")
+        if drop_at_s is not None and not 0 <= drop_at_s <= self.time_limit_s:
+            raise ConfigError(f"drop_at_s={drop_at_s!r} must be in [0, {self.time_limit_s}] s")
         self.knock_at_s = knock_at_s
         self.knock_kind = knock_kind
+        self.drop_at_s = drop_at_s
 
     def make_world(self, rng: np.random.Generator, gui: bool = False) -> ArmWorld:
         config = self.config if not gui else ArmWorldConfig(**{**self.config.__dict__, "gui": True})
@@ -53,6 +57,8 @@ class _ArmTask(Task):
         world.reset(rng)
         if self.knock_at_s is not None:
             world.schedule_knock(self.knocked_block(), self.knock_at_s, self.knock_kind)
+        if self.drop_at_s is not None:
+            world.schedule_drop(self.drop_at_s)
         return world
 
     def knocked_block(self) -> str:
@@ -77,11 +83,14 @@ class ArmStack(_ArmTask):
         camera_size_px: int = 64,
         knock_at_s: float | None = None,
         knock_kind: str = "topple",
+        drop_at_s: float | None = None,
     ) -> None:
         colors = tuple(c.strip() for c in order.split(",")) if order else tuple(BLOCK_COLORS)[:blocks]
         if not 2 <= len(colors) <= 4:
             raise ConfigError(f"a stack takes 2 to 4 blocks, got {len(colors)} ({', '.join(colors)})")
-        super().__init__(colors, drop_prob_per_s, place_noise_cm, ik, camera_size_px, knock_at_s, knock_kind)
+        super().__init__(
+            colors, drop_prob_per_s, place_noise_cm, ik, camera_size_px, knock_at_s, knock_kind, drop_at_s
+        )
         self.order = tuple(f"{c} block" for c in colors)
         self.instruction = f"Stack blocks in the order of {', '.join(colors[:-1])}, and {colors[-1]}"
 
@@ -104,6 +113,7 @@ class ArmPickPlace(_ArmTask):
         camera_size_px: int = 64,
         knock_at_s: float | None = None,
         knock_kind: str = "push",
+        drop_at_s: float | None = None,
     ) -> None:
         super().__init__(
             (color,), drop_prob_per_s, place_noise_cm, ik, camera_size_px, knock_at_s, knock_kind
