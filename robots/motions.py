@@ -18,14 +18,13 @@ import numpy as np
 
 from doremi_bt.errors import WorldError
 from robots.arm_world import BLOCK_HALF_M, LAYOUT_X_M, LAYOUT_Y_M, TOOL_DOWN_ROTATION, ArmWorld
-
-TABLE = "table"  # a place receptacle: the free table spot farthest from the other objects
-TABLE_TOP_Z_M = 0.0  # [m] the table top is the world's z = 0
 from robots.ik import Pose
 
 __all__ = ["MOTION_STATUSES", "Motion", "PickMotion", "PlaceMotion"]
 
 MOTION_STATUSES: tuple[str, ...] = ("running", "succeeded", "failed")
+TABLE = "table"  # a place receptacle: the free table spot farthest from the other objects
+TABLE_TOP_Z_M = 0.0  # [m] the table top is the world's z = 0
 
 MAX_JOINT_SPEED_RAD_S = 2.0  # [rad/s] mean speed of the fastest joint over a segment
 MAX_TOOL_SPEED_M_S = 0.6  # [m/s] mean tool speed over a segment

@@ -180,7 +180,7 @@ def test_confused_oracle_draws_from_the_episode_generator():
         world.observe(), constraints
     )
     assert again == answers
-    with pytest.raises(DetectorError, match="tpr=0.95"):
+    with pytest.raises(DetectorError, match=r"tpr=0\.95"):
         ConfusionRates.parse("accuracy=high")
     with pytest.raises(DetectorError, match="known: obstacle/before_finetune"):
         ConfusionRates.parse("kitchen/after")
