@@ -37,13 +37,15 @@ def test_a_drop_during_place_is_caught_within_one_period_and_aborts_the_motion()
 
     def drop_mid_transport(episode, skill):
         world = episode.world
-        if not drop and isinstance(skill, ArmPlace) and skill.motion is not None and skill.motion.phase == "move_above":
-            if world.time_s - skill.started_s >= 0.3:
-                world.schedule_drop(world.time_s)
-                drop["t_s"] = world.time_s
-                drop["skill"] = skill
+        transporting = (
+            isinstance(skill, ArmPlace) and skill.motion is not None and skill.motion.phase == "move_above"
+        )
+        if not drop and transporting and world.time_s - skill.started_s >= 0.3:
+            world.schedule_drop(world.time_s)
+            drop["t_s"] = world.time_s
+            drop["skill"] = skill
 
-    episode, record = run_with_trigger(RunSpec(task="stack", seed=0, task_options=QUIET), drop_mid_transport)
+    _episode, record = run_with_trigger(RunSpec(task="stack", seed=0, task_options=QUIET), drop_mid_transport)
     assert drop, "the place never reached its transport phase"
     violation = record.violations[0]
     assert violation["constraint"] == "The robot is holding red block"
@@ -61,7 +63,12 @@ def knock_tower_during(step_label):
 
     def trigger(episode, skill):
         world = episode.world
-        if not knocked and skill is not None and skill.step_label == step_label and world.time_s - skill.started_s >= 0.3:
+        if (
+            not knocked
+            and skill is not None
+            and skill.step_label == step_label
+            and world.time_s - skill.started_s >= 0.3
+        ):
             world.schedule_knock("brown block", world.time_s, "topple")
             knocked["t_s"] = world.time_s
 
@@ -70,13 +77,15 @@ def knock_tower_during(step_label):
 
 def test_doremi_recovers_from_a_knocked_tower_that_retry_does_not():
     spec = {"task": "stack", "seed": 1, "task_options": QUIET}
-    doremi_episode, doremi = run_with_trigger(
+    _doremi_episode, doremi = run_with_trigger(
         RunSpec(**spec, strategy="doremi"), knock_tower_during("(3) Pick the green block")
     )
     assert doremi.success, doremi.failure_reason
     assert doremi.violations[0]["constraint"] == "the red block is on the brown block"
     assert any(d["kind"] == "topple" for d in doremi.disturbances)
-    _, retry = run_with_trigger(RunSpec(**spec, strategy="retry"), knock_tower_during("(3) Pick the green block"))
+    _, retry = run_with_trigger(
+        RunSpec(**spec, strategy="retry"), knock_tower_during("(3) Pick the green block")
+    )
     assert any(d["kind"] == "topple" for d in retry.disturbances)
     assert not retry.success
 
@@ -98,7 +107,9 @@ def test_arm_skills_conform(leaf):
 def test_unknown_object_fails_the_episode_before_anything_moves(tmp_path, capsys):
     plan = tmp_path / "plan.txt"
     plan.write_text("(1) Pick the purple block, [Constraint: The robot is holding purple block],\n")
-    code = main(["run", "stack", "--planner", f"script:{plan}", "--dump-dir", str(tmp_path / "o"), "--no-images"])
+    code = main(
+        ["run", "stack", "--planner", f"script:{plan}", "--dump-dir", str(tmp_path / "o"), "--no-images"]
+    )
     out = capsys.readouterr().out
     assert code == 1
     assert "unknown" in out and "purple block" in out and "red block" in out  # names the known objects
@@ -107,7 +118,9 @@ def test_unknown_object_fails_the_episode_before_anything_moves(tmp_path, capsys
 def test_the_oracle_refuses_a_constraint_it_cannot_read(tmp_path, capsys):
     plan = tmp_path / "plan.txt"
     plan.write_text("(1) Pick the red block, [Constraint: The vibes are good],\n")
-    code = main(["run", "stack", "--planner", f"script:{plan}", "--dump-dir", str(tmp_path / "o"), "--no-images"])
+    code = main(
+        ["run", "stack", "--planner", f"script:{plan}", "--dump-dir", str(tmp_path / "o"), "--no-images"]
+    )
     out = capsys.readouterr().out
     assert code == 1
     assert "cannot read 'The vibes are good'" in out
