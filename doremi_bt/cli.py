@@ -5,15 +5,18 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from doremi_bt.bench import KEY_FIELDS, iter_settings, make_jobs, read_rows, run_sweep
+from doremi_bt.bench_report import markdown_table, write_plots
 from doremi_bt.dumps import GRAPHVIZ_HINT, graphviz_available, write_tree_dumps
 from doremi_bt.errors import DoremiError
 from doremi_bt.events import read_events
 from doremi_bt.plan import parse_plan
-from doremi_bt.registry import DETECTORS, PLANNERS, STRATEGIES, TASKS
+from doremi_bt.registry import BENCHMARKS, DETECTORS, PLANNERS, STRATEGIES, TASKS
 from doremi_bt.replay import replay_lines
 from doremi_bt.runner import RunSpec, make_task, run
 from doremi_bt.timeline import format_timeline
@@ -103,7 +106,22 @@ def _parser() -> argparse.ArgumentParser:
     replay.add_argument("--tick", type=int, action="append", help="only these ticks (repeatable)")
     replay.add_argument("--changes", action="store_true", help="only ticks where a status changed")
 
-    commands.add_parser("list", help="list registered tasks, strategies, detectors and planners")
+    bench = commands.add_parser("bench", help="run a benchmark grid: episodes.csv, table.md and plots")
+    bench.add_argument("grid", help="a registered benchmark, e.g. arm (see: doremi-bt list)")
+    bench.add_argument("--out", help="output folder (default out/bench-GRID); re-running resumes")
+    bench.add_argument("--tasks", help="comma-separated subset of the grid's tasks")
+    bench.add_argument("--strategies", help="comma-separated strategies (default: the grid's)")
+    bench.add_argument("--disturbances", help="comma-separated disturbance labels, e.g. 'p=0.2,n=1.0;p=0.0'")
+    bench.add_argument("--seeds", type=int, help="seeds (default: the grid's, 4 for arm)")
+    bench.add_argument("--episodes", type=int, help="episodes per seed (default: the grid's, 12 for arm)")
+    bench.add_argument("--detector", default="oracle")
+    bench.add_argument("--planner", default="rule")
+    bench.add_argument("--workers", type=int, default=None, help="parallel episodes (default: CPU cores)")
+    bench.add_argument("--backend", default="process", help="process | ray")
+    bench.add_argument("--address", help="Ray cluster address (with --backend ray), e.g. ray://head:10001")
+    bench.add_argument("--no-progress", action="store_true")
+
+    commands.add_parser("list", help="list registered tasks, strategies, detectors, planners and benchmarks")
     return parser
 
 
@@ -192,12 +210,51 @@ def _replay(args: argparse.Namespace) -> int:
     return 0
 
 
+def _csv_list(text: str | None) -> list[str] | None:
+    return [part.strip() for part in text.split(",") if part.strip()] if text else None
+
+
+def _bench(args: argparse.Namespace) -> int:
+    grid = BENCHMARKS.get(args.grid)
+    strategies = _csv_list(args.strategies) or list(grid.strategies)
+    for name in strategies:
+        STRATEGIES.get(name)  # an unknown strategy fails before any episode runs
+    settings = list(iter_settings(grid.settings, _csv_list(args.tasks), _csv_list(args.disturbances)))
+    seeds = args.seeds if args.seeds is not None else grid.seeds
+    episodes = args.episodes if args.episodes is not None else grid.episodes
+    jobs = make_jobs(settings, strategies, seeds, episodes, args.detector, args.planner)
+    out = Path(args.out or f"out/bench-{args.grid}")
+    start = time.perf_counter()
+    path = run_sweep(
+        jobs,
+        out,
+        backend=args.backend,
+        workers=args.workers,
+        address=args.address,
+        progress=not args.no_progress,
+    )
+    wall_s = time.perf_counter() - start
+    keys = {job.key for job in jobs}
+    rows = [r for r in read_rows(path) if tuple(r[k] for k in KEY_FIELDS) in keys]
+    table = markdown_table(grid, rows)
+    (out / "table.md").write_text(table, encoding="utf-8")
+    plots = write_plots(grid, rows, out)
+    print(table)
+    print(
+        f"{len(jobs)} episodes ({len(rows)} recorded) in {wall_s:.1f} s wall time "
+        f"= {len(jobs) / wall_s:.2f} episodes/s"
+    )
+    print(f"wrote {path}, {out / 'table.md'}, " + ", ".join(str(p) for p in plots))
+    return 0
+
+
 def _list() -> int:
     for title, registry in (
         ("tasks", TASKS),
         ("strategies", STRATEGIES),
         ("detectors", DETECTORS),
         ("planners", PLANNERS),
+        ("benchmarks", BENCHMARKS),
     ):
         extra = {"detectors": ["oracle"], "planners": ["rule", "script:PLAN.txt"]}.get(title, [])
         print(f"{title}: {', '.join(extra + registry.names())}")
@@ -213,6 +270,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _render(args)
         if args.command == "replay":
             return _replay(args)
+        if args.command == "bench":
+            return _bench(args)
         return _list()
     except DoremiError as error:
         print(f"doremi-bt: error: {error}", file=sys.stderr)

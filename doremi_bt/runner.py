@@ -7,6 +7,7 @@
 
 from __future__ import annotations
 
+import inspect
 import json
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -53,9 +54,14 @@ class RunSpec:
 def make_task(name: str, options: Mapping[str, Any]) -> Task:
     factory = TASKS.get(name)
     try:
-        task: Task = factory(**options)
-    except TypeError as error:
-        raise ConfigError(f"task {name!r} does not take these options {dict(options)}: {error}") from None
+        inspect.signature(factory).bind(**options)
+    except TypeError:
+        accepted = [p for p in inspect.signature(factory).parameters if p != "self"]
+        raise ConfigError(
+            f"task {name!r} does not take the options {sorted(options)}; "
+            f"it accepts: {', '.join(accepted) or 'none'}"
+        ) from None
+    task: Task = factory(**options)
     return task
 
 

@@ -79,7 +79,7 @@ def test_render_compiles_a_plan_file(tmp_path, capsys):
         (["run", "symbolic-stack", "--planner", "script:/nope.txt"], "plan script '/nope.txt' not found"),
         (["run", "symbolic-stack", "--blocks", "1"], "blocks must be an integer in [2, 5]"),
         (["run", "symbolic-stack", "--drop-prob", "7"], "drop_prob_per_s must be in [0, 1]"),
-        (["run", "symbolic-stack", "--place-noise-cm", "2"], "does not take these options"),
+        (["run", "symbolic-stack", "--place-noise-cm", "2"], "does not take the options"),
         (["run", "symbolic-stack", "--strategy-option", "oops"], "KEY=VALUE"),
         (["run", "symbolic-stack", "--period", "0"], "detector_period_s must be > 0"),
         (["render", "/no/plan.txt"], "plan file '/no/plan.txt' not found"),

@@ -116,7 +116,7 @@ class ArmPickPlace(_ArmTask):
         drop_at_s: float | None = None,
     ) -> None:
         super().__init__(
-            (color,), drop_prob_per_s, place_noise_cm, ik, camera_size_px, knock_at_s, knock_kind
+            (color,), drop_prob_per_s, place_noise_cm, ik, camera_size_px, knock_at_s, knock_kind, drop_at_s
         )
         self.block = f"{color} block"
         self.instruction = f"Put the {self.block} in the fixture"

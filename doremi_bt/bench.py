@@ -1,0 +1,306 @@
+"""Benchmark sweeps: many episodes over tasks, disturbances, strategies, seeds and episode indices,
+run in a local process pool or on a Ray cluster, appended to ``episodes.csv`` as each finishes.
+
+Every episode is determined by its job key (task, disturbance, strategy, seed, episode): its
+generator's seed is derived from (task, disturbance, seed, episode) alone, so every strategy
+meets the same layouts and disturbances, and results do not depend on the backend or the number
+of workers. Re-running with the same output folder skips the episodes already recorded.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import time
+import traceback
+import zlib
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from doremi_bt.errors import ConfigError
+from doremi_bt.progress import Progress
+from doremi_bt.runner import RunSpec, run
+
+BACKENDS = ("process", "ray")
+KEY_FIELDS = ("task", "disturbance", "strategy", "seed", "episode")
+ROW_FIELDS = (
+    *KEY_FIELDS,
+    "episode_seed",
+    "detector",
+    "planner",
+    "success",
+    "exec_time_s",
+    "replans",
+    "detector_queries",
+    "aborts",
+    "ticks",
+    "failure_reason",
+    "violations",
+    "reaction_latencies_s",
+    "steps",
+    "disturbances",
+    "error",
+    "wall_s",
+)
+JSON_FIELDS = ("violations", "reaction_latencies_s", "steps", "disturbances")
+# Fields that vary from run to run on the same inputs (timing), left out of comparisons.
+NONDETERMINISTIC_FIELDS = ("wall_s",)
+MAX_ATTEMPTS = 2  # a job whose worker process died is tried once more, then recorded as an error
+
+
+@dataclass(frozen=True)
+class Setting:
+    """One disturbance setting of a task: a label as the paper writes it and the task options."""
+
+    task: str
+    disturbance: str
+    options: Mapping[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Job:
+    """One episode of a sweep."""
+
+    setting: Setting
+    strategy: str
+    seed: int
+    episode: int
+    detector: str = "oracle"
+    planner: str = "rule"
+
+    @property
+    def key(self) -> tuple[str, ...]:
+        return (self.setting.task, self.setting.disturbance, self.strategy, str(self.seed), str(self.episode))
+
+    @property
+    def episode_seed(self) -> int:
+        return episode_seed(self.setting.task, self.setting.disturbance, self.seed, self.episode)
+
+    def spec(self) -> RunSpec:
+        return RunSpec(
+            task=self.setting.task,
+            strategy=self.strategy,
+            seed=self.episode_seed,
+            planner=self.planner,
+            detector=self.detector,
+            task_options=dict(self.setting.options),
+        )
+
+
+def episode_seed(task: str, disturbance: str, seed: int, episode: int) -> int:
+    """A stable 32-bit seed from the episode's identity (``hash()`` is salted per process)."""
+    words = [seed, episode, zlib.crc32(task.encode()), zlib.crc32(disturbance.encode())]
+    return int(np.random.SeedSequence(words).generate_state(1)[0])
+
+
+def make_jobs(
+    settings: Sequence[Setting],
+    strategies: Sequence[str],
+    seeds: int,
+    episodes: int,
+    detector: str = "oracle",
+    planner: str = "rule",
+) -> list[Job]:
+    if seeds < 1 or episodes < 1:
+        raise ConfigError(f"need at least one seed and one episode, got seeds={seeds}, episodes={episodes}")
+    return [
+        Job(setting, strategy, seed, episode, detector, planner)
+        for setting in settings
+        for strategy in strategies
+        for seed in range(seeds)
+        for episode in range(episodes)
+    ]
+
+
+def run_job(job: Job) -> dict[str, Any]:
+    """Run one episode and return its CSV row; an exception becomes the row's ``error``."""
+    start = time.perf_counter()
+    row: dict[str, Any] = {name: "" for name in ROW_FIELDS}
+    row.update(zip(KEY_FIELDS, job.key, strict=True))
+    row.update(episode_seed=job.episode_seed, detector=job.detector, planner=job.planner)
+    try:
+        record = run(job.spec()).to_dict()
+        for name in ROW_FIELDS:
+            if name in record and name not in KEY_FIELDS:
+                row[name] = json.dumps(record[name]) if name in JSON_FIELDS else record[name]
+    except Exception as error:  # one broken episode must not end the sweep
+        row.update(success=False, error=f"{type(error).__name__}: {error}", failure_reason="crashed")
+        row["steps"] = json.dumps(traceback.format_exc().splitlines()[-3:])
+    row["wall_s"] = round(time.perf_counter() - start, 4)
+    return row
+
+
+def read_rows(path: Path) -> list[dict[str, str]]:
+    """Complete rows of an episodes.csv; a row cut short by a killed run is dropped."""
+    if not path.is_file():
+        return []
+    with path.open(newline="", encoding="utf-8") as handle:
+        rows = list(csv.DictReader(handle))
+    return [r for r in rows if None not in r.values() and r.get("wall_s", "") != ""]
+
+
+class EpisodeSink:
+    """Appends rows to episodes.csv, flushing each, after rewriting any complete old rows."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        old = read_rows(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        temporary = path.with_suffix(".csv.tmp")
+        with temporary.open("w", newline="", encoding="utf-8") as handle:
+            writer = csv.DictWriter(handle, fieldnames=ROW_FIELDS)
+            writer.writeheader()
+            writer.writerows({k: r.get(k, "") for k in ROW_FIELDS} for r in old)
+        os.replace(temporary, path)
+        self.done = {tuple(r[k] for k in KEY_FIELDS) for r in old}
+        self._handle = path.open("a", newline="", encoding="utf-8")
+        self._writer = csv.DictWriter(self._handle, fieldnames=ROW_FIELDS)
+
+    def write(self, row: Mapping[str, Any]) -> None:
+        self._writer.writerow(row)
+        self._handle.flush()
+        self.done.add(tuple(str(row[k]) for k in KEY_FIELDS))
+
+    def close(self) -> None:
+        self._handle.close()
+
+
+def _run_in_processes(jobs: list[Job], workers: int, sink: Callable[[dict[str, Any]], None]) -> None:
+    attempts = dict.fromkeys((job.key for job in jobs), 0)
+    queue = list(jobs)
+    while queue:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futures: dict[Future[dict[str, Any]], Job] = {pool.submit(run_job, job): job for job in queue}
+            queue = []
+            pending = set(futures)
+            while pending:
+                finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+                for future in finished:
+                    job = futures[future]
+                    try:
+                        sink(future.result())
+                    except BrokenProcessPool:
+                        attempts[job.key] += 1
+                        if attempts[job.key] < MAX_ATTEMPTS:
+                            queue.append(job)
+                        else:
+                            sink(_error_row(job, "a worker process died while running this episode"))
+
+
+def _run_on_ray(
+    jobs: list[Job], workers: int, address: str | None, sink: Callable[[dict[str, Any]], None]
+) -> None:
+    try:
+        import ray
+    except ImportError as error:
+        raise ConfigError("--backend ray needs the 'ray' package (pip install ray)") from error
+    started_here = not ray.is_initialized()
+    if started_here:
+        options: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}
+        if address:
+            ray.init(address=address, **options)
+        else:  # a local Ray instance with one CPU per worker
+            ray.init(num_cpus=workers, **options)
+    try:
+        remote = ray.remote(run_job)
+        futures = {remote.remote(job): job for job in jobs}
+        pending = list(futures)
+        while pending:
+            finished, pending = ray.wait(pending, num_returns=1)
+            for ref in finished:
+                try:
+                    sink(ray.get(ref))
+                except Exception as error:  # a worker that died, or a task Ray could not run
+                    sink(_error_row(futures[ref], f"ray: {type(error).__name__}: {error}"))
+    finally:
+        if started_here:
+            ray.shutdown()
+
+
+def _error_row(job: Job, message: str) -> dict[str, Any]:
+    row: dict[str, Any] = {name: "" for name in ROW_FIELDS}
+    row.update(zip(KEY_FIELDS, job.key, strict=True))
+    row.update(
+        episode_seed=job.episode_seed,
+        detector=job.detector,
+        planner=job.planner,
+        success=False,
+        failure_reason="crashed",
+        error=message,
+        wall_s=0.0,
+    )
+    return row
+
+
+def run_sweep(
+    jobs: Iterable[Job],
+    out_dir: str | Path,
+    *,
+    backend: str = "process",
+    workers: int | None = None,
+    address: str | None = None,
+    progress: bool = True,
+) -> Path:
+    """Run every job not yet in ``out_dir/episodes.csv``; return the CSV's path."""
+    if backend not in BACKENDS:
+        raise ConfigError(f"unknown backend {backend!r}; accepted: {', '.join(BACKENDS)}")
+    workers = workers if workers is not None else (os.cpu_count() or 1)
+    if workers < 1:
+        raise ConfigError(f"--workers must be >= 1, got {workers}")
+    path = Path(out_dir) / "episodes.csv"
+    sink = EpisodeSink(path)
+    all_jobs = list(jobs)
+    todo = [job for job in all_jobs if job.key not in sink.done]
+    bar = Progress(len(todo), skipped=len(all_jobs) - len(todo), enabled=progress)
+
+    def record(row: dict[str, Any]) -> None:
+        sink.write(row)
+        bar.advance(failed=bool(row.get("error")))
+
+    try:
+        if backend == "ray":
+            _run_on_ray(todo, workers, address, record)
+        elif workers == 1:
+            for job in todo:
+                record(run_job(job))
+        else:
+            _run_in_processes(todo, workers, record)
+    finally:
+        sink.close()
+        bar.close()
+    return path
+
+
+def comparable(rows: Iterable[Mapping[str, Any]]) -> list[tuple[tuple[str, str], ...]]:
+    """Rows as sorted, hashable tuples without the timing fields, for determinism checks."""
+    keyed = []
+    for row in rows:
+        items = tuple(sorted((k, str(v)) for k, v in row.items() if k not in NONDETERMINISTIC_FIELDS))
+        keyed.append(items)
+    return sorted(keyed)
+
+
+def iter_settings(
+    settings: Sequence[Setting], tasks: Sequence[str] | None, disturbances: Sequence[str] | None
+) -> Iterator[Setting]:
+    """The settings of ``tasks`` (all when None) whose labels are in ``disturbances`` (all when None)."""
+    known_tasks = sorted({s.task for s in settings})
+    for task in tasks or ():
+        if task not in known_tasks:
+            raise ConfigError(f"unknown benchmark task {task!r}; known: {', '.join(known_tasks)}")
+    known = sorted({s.disturbance for s in settings})
+    for label in disturbances or ():
+        if label not in known:
+            raise ConfigError(f"unknown disturbance {label!r}; known: {', '.join(known)}")
+    for setting in settings:
+        if (tasks is None or setting.task in tasks) and (
+            disturbances is None or setting.disturbance in disturbances
+        ):
+            yield setting

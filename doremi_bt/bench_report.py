@@ -1,0 +1,208 @@
+"""Benchmark reports: success rate (mean ± std over seeds) and execution time per setting and
+strategy, as a markdown table laid out like the paper's with its numbers beside ours, and plots.
+
+Std is the population std over seeds (numpy's default). Execution time is the mean over a seed's
+successful episodes, then mean ± std over seeds, shown where the mean success rate is at least
+``TIME_SHOWN_FROM_SUCCESS`` (the paper leaves those cells blank below its high-success settings).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from doremi_bt.bench import Setting
+
+TIME_SHOWN_FROM_SUCCESS = 80.0  # [%]
+
+
+@dataclass(frozen=True)
+class Panel:
+    """One plot panel: settings along an x axis (a disturbance value)."""
+
+    title: str
+    x_label: str
+    points: Sequence[tuple[Setting, float]]
+
+
+@dataclass(frozen=True)
+class Grid:
+    """A benchmark: its settings and strategies, and the paper's table to compare with."""
+
+    name: str
+    title: str
+    settings: Sequence[Setting]
+    strategies: Sequence[str]
+    timed_strategies: Sequence[str]
+    paper: Mapping[tuple[str, str], Mapping[str, str]]
+    paper_task: Mapping[str, str]
+    paper_column: Mapping[str, str]
+    strategy_titles: Mapping[str, str]
+    panels: Sequence[Panel] = field(default_factory=list)
+    seeds: int = 4
+    episodes: int = 12
+
+    def paper_value(self, setting: Setting, strategy: str, suffix: str) -> float | None:
+        row = self.paper.get((self.paper_task.get(setting.task, setting.task), setting.disturbance))
+        column = self.paper_column.get(strategy)
+        if row is None or column is None:
+            return None
+        text = row.get(f"{column}_{suffix}", "")
+        return float(text) if text not in ("", None) else None
+
+
+@dataclass(frozen=True)
+class Summary:
+    success_mean: float  # [%]
+    success_std: float
+    time_mean: float | None  # [s]
+    time_std: float | None
+    seeds: int
+    episodes: int
+    crashed: int
+
+
+def _truthy(value: Any) -> bool:
+    return str(value).strip().lower() in ("true", "1", "yes")
+
+
+def summarise(rows: Sequence[Mapping[str, Any]]) -> dict[tuple[str, str, str], Summary]:
+    """Per (task, disturbance, strategy): success and time over seeds."""
+    by_seed: dict[tuple[str, str, str], dict[str, list[Mapping[str, Any]]]] = defaultdict(
+        lambda: defaultdict(list)
+    )
+    for row in rows:
+        by_seed[(row["task"], row["disturbance"], row["strategy"])][str(row["seed"])].append(row)
+    result = {}
+    for key, seeds in by_seed.items():
+        rates, times = [], []
+        episodes = crashed = 0
+        for seed_rows in seeds.values():
+            wins = [r for r in seed_rows if _truthy(r["success"])]
+            rates.append(100.0 * len(wins) / len(seed_rows))
+            if wins:
+                times.append(float(np.mean([float(r["exec_time_s"]) for r in wins])))
+            episodes += len(seed_rows)
+            crashed += sum(1 for r in seed_rows if r.get("error"))
+        result[key] = Summary(
+            float(np.mean(rates)),
+            float(np.std(rates)),
+            float(np.mean(times)) if times else None,
+            float(np.std(times)) if times else None,
+            len(seeds),
+            episodes,
+            crashed,
+        )
+    return result
+
+
+def _cell(mean: float | None, std: float | None, digits: int) -> str:
+    if mean is None or std is None or math.isnan(mean):
+        return ""
+    return f"{mean:.{digits}f}±{std:.{digits}f}"
+
+
+def markdown_table(grid: Grid, rows: Sequence[Mapping[str, Any]]) -> str:
+    """The table, each cell "ours (paper)"."""
+    stats = summarise(rows)
+    strategies = [s for s in grid.strategies if any(k[2] == s for k in stats)]
+    timed = [s for s in grid.timed_strategies if s in strategies]
+    head = ["task", "disturbance"]
+    head += [f"SR {grid.strategy_titles.get(s, s)}" for s in strategies]
+    head += [f"time {grid.strategy_titles.get(s, s)} [s]" for s in timed]
+    lines = [
+        f"## {grid.title}",
+        "",
+        "Each cell: ours (paper). Success rate in %, mean ± std over seeds; execution time in s over",
+        f"successful episodes, shown where the success rate is ≥ {TIME_SHOWN_FROM_SUCCESS:g}%.",
+        "",
+        "| " + " | ".join(head) + " |",
+        "|" + "---|" * len(head),
+    ]
+    for setting in grid.settings:
+        cells = [setting.task, setting.disturbance]
+        present = False
+        for strategy in strategies:
+            summary = stats.get((setting.task, setting.disturbance, strategy))
+            present |= summary is not None
+            ours = _cell(summary.success_mean, summary.success_std, 0) if summary else "–"
+            paper = _cell(
+                grid.paper_value(setting, strategy, "sr"), grid.paper_value(setting, strategy, "sd"), 0
+            )
+            cells.append(f"{ours} ({paper or '–'})")
+        for strategy in timed:
+            summary = stats.get((setting.task, setting.disturbance, strategy))
+            shown = summary is not None and summary.success_mean >= TIME_SHOWN_FROM_SUCCESS
+            ours = _cell(summary.time_mean, summary.time_std, 1) if shown and summary else ""
+            paper = _cell(
+                grid.paper_value(setting, strategy, "time"), grid.paper_value(setting, strategy, "time_sd"), 1
+            )
+            cells.append(f"{ours or '–'} ({paper or '–'})")
+        if present:
+            lines.append("| " + " | ".join(cells) + " |")
+    counts = sorted({(s.seeds, s.episodes // max(s.seeds, 1), s.crashed) for s in stats.values()})
+    lines += [
+        "",
+        f"Seeds × episodes per seed (crashed): {', '.join(f'{a} × {b} ({c})' for a, b, c in counts)}.",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def write_plots(grid: Grid, rows: Sequence[Mapping[str, Any]], out_dir: str | Path) -> list[Path]:
+    """success.png (success vs disturbance per strategy, ours solid and the paper's dashed) and
+    time.png (execution time of the timed strategies)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    stats = summarise(rows)
+    out = Path(out_dir)
+    written = []
+    for name, strategies, metric in (
+        ("success", grid.strategies, "sr"),
+        ("time", grid.timed_strategies, "time"),
+    ):
+        figure, axes = plt.subplots(1, len(grid.panels), figsize=(4.2 * len(grid.panels), 3.6), squeeze=False)
+        for axis, panel in zip(axes[0], grid.panels, strict=True):
+            for index, strategy in enumerate(strategies):
+                colour = f"C{index}"
+                xs, ys, errs, paper_xs, paper_ys = [], [], [], [], []
+                for setting, x in panel.points:
+                    summary = stats.get((setting.task, setting.disturbance, strategy))
+                    if summary is not None:
+                        value = summary.success_mean if metric == "sr" else summary.time_mean
+                        spread = summary.success_std if metric == "sr" else summary.time_std
+                        if value is not None:
+                            xs.append(x)
+                            ys.append(value)
+                            errs.append(spread or 0.0)
+                    paper = grid.paper_value(setting, strategy, metric)
+                    if paper is not None:
+                        paper_xs.append(x)
+                        paper_ys.append(paper)
+                label = grid.strategy_titles.get(strategy, strategy)
+                if xs:
+                    axis.errorbar(xs, ys, yerr=errs, color=colour, marker="o", capsize=3, label=label)
+                if paper_xs:
+                    axis.plot(paper_xs, paper_ys, color=colour, linestyle="--", alpha=0.5)
+            axis.set_title(panel.title, fontsize=9)
+            axis.set_xlabel(panel.x_label)
+            axis.set_ylabel("success rate [%]" if metric == "sr" else "execution time [s]")
+            if metric == "sr":
+                axis.set_ylim(-5, 105)
+            axis.grid(alpha=0.3)
+        axes[0][0].legend(fontsize=8)
+        figure.suptitle(f"{grid.title} — ours (solid), paper (dashed)", fontsize=10)
+        figure.tight_layout()
+        path = out / f"{name}.png"
+        figure.savefig(path, dpi=110)
+        plt.close(figure)
+        written.append(path)
+    return written
