@@ -68,6 +68,9 @@ def _parser() -> argparse.ArgumentParser:
     run_cmd.add_argument(
         "--planner", default="rule", help="rule | script:PLAN.txt | a registered planner[:ARG]"
     )
+    run_cmd.add_argument(
+        "--model", help="model name for planners that serve several, e.g. --planner openai:URL"
+    )
     run_cmd.add_argument("--detector", default="oracle", help="oracle | a registered detector[:ARG]")
     run_cmd.add_argument(
         "--dump-dir", default="out", help="where tree dumps, events.jsonl and record.json go"
@@ -134,6 +137,7 @@ def _run(args: argparse.Namespace) -> int:
         strategy=args.strategy,
         seed=args.seed,
         planner=args.planner,
+        planner_model=args.model,
         detector=args.detector,
         task_options=task_options,
         strategy_options=_options(args.strategy_option),

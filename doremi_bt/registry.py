@@ -19,7 +19,10 @@ def load_entry_point(spec: str) -> Any:
     module_name, _, attribute = spec.partition(":")
     if not module_name or not attribute:
         raise DoremiError(f"entry point {spec!r} must look like 'package.module:attribute'")
-    module = importlib.import_module(module_name)
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as error:
+        raise DoremiError(f"entry point {spec!r} cannot be loaded: {error}") from error
     try:
         return getattr(module, attribute)
     except AttributeError:

@@ -36,6 +36,7 @@ class RunSpec:
     strategy: str = "doremi"
     seed: int = 0
     planner: str = "rule"
+    planner_model: str | None = None  # a model name, for planners that serve several (openai:URL)
     detector: str = "oracle"
     task_options: Mapping[str, Any] = field(default_factory=dict)
     strategy_options: Mapping[str, Any] = field(default_factory=dict)
@@ -82,7 +83,7 @@ def make_detector(spec: str, task: Task, world: Any, rng: np.random.Generator) -
     return detector
 
 
-def make_planner(spec: str, task: Task) -> Planner:
+def make_planner(spec: str, task: Task, model: str | None = None) -> Planner:
     name, argument = split_spec(spec)
     if name == "rule":
         return task.planner()
@@ -92,7 +93,7 @@ def make_planner(spec: str, task: Task) -> Planner:
             raise ConfigError(f"plan script {argument!r} not found; use --planner script:PATH/TO/PLAN.txt")
         return ScriptedPlanner(path.read_text(encoding="utf-8"), actions=task.skills.actions())
     factory = PLANNERS.get(name)
-    planner: Planner = factory(argument, task=task)
+    planner: Planner = factory(argument, task=task, model=model)
     return planner
 
 
@@ -115,7 +116,7 @@ def build_episode(spec: RunSpec, events: EventLog | None = None) -> tuple[Episod
     task = make_task(spec.task, spec.task_options)
     strategy_cls = STRATEGIES.get(spec.strategy)
     strategy = strategy_cls(task.skills, detector_period_s=spec.detector_period_s, **spec.strategy_options)
-    planner = make_planner(spec.planner, task)
+    planner = make_planner(spec.planner, task, spec.planner_model)
     rng = np.random.default_rng(spec.seed)
     world = task.make_world(rng, gui=spec.gui)
     try:
