@@ -6,9 +6,11 @@ holds the last verdicts between queries.
 
 A condition returns RUNNING while its constraint holds and FAILURE when it is violated, so the
 ``Parallel`` above it aborts the skill. Constraints that state what the skill itself achieves
-(``SkillLeaf.achieves()``: "The robot is holding red block" for a pick) are *pending* until they
-first hold, and are checked once more when the skill reports success. Constraints the skill ends
-on purpose (a place releasing its block) stop being watched from that moment.
+(``SkillLeaf.achieves()``: "The robot is holding red block" for a pick) are *pending* until the
+skill reports it has done so (``SkillLeaf.achieved_facts()``: the pick has grasped), then watched,
+and checked once more when the skill reports success. Pending on the skill's word rather than on a
+first "Yes" keeps one false positive of a noisy detector from arming the constraint early.
+Constraints the skill ends on purpose (a place releasing its block) stop being watched from then.
 """
 
 from __future__ import annotations
@@ -65,6 +67,7 @@ class StepMonitor:
         self.episode: Episode | None = None
         self.queries = 0
         self.last_query_s: float | None = None
+        self.next_due_s: float | None = None  # [s] sim time of the next periodic query
         self.verdicts: dict[Constraint, Verdict] = {}
 
     def bind(self, **kwargs: Any) -> None:
@@ -80,17 +83,21 @@ class StepMonitor:
         self.episode = kwargs.get("episode")
 
     def verdict(self, constraint: Constraint, *, final: bool = False) -> Verdict:
-        """The latest verdict on ``constraint``, asking the detector if a period has passed.
+        """The latest verdict on ``constraint``, asking the detector when a period is due.
 
-        ``final`` asks now even within the period (a skill just finished), unless the detector was
-        already asked at this very instant.
+        ``final`` asks now even between periods (a skill just finished, or just achieved what a
+        constraint states), unless the detector was asked at this very instant. Such extra
+        queries leave the periodic schedule where it was.
         """
         if self.clock is None or self.detector is None:
             raise DoremiError(f"constraint monitor of {self.step_label!r} was ticked before setup()")
         now = self.clock.now_s
-        last = self.last_query_s
-        due = last is None or now - last >= self.period_s - TIME_EPSILON_S
-        if due or (final and abs(now - last) > TIME_EPSILON_S):  # type: ignore[operator]
+        if self.next_due_s is None or now >= self.next_due_s - TIME_EPSILON_S:
+            self._query(now)
+            start = now if self.next_due_s is None else self.next_due_s
+            periods = int((now - start + TIME_EPSILON_S) // self.period_s) + 1
+            self.next_due_s = start + periods * self.period_s
+        elif final and self.last_query_s is not None and abs(now - self.last_query_s) > TIME_EPSILON_S:
             self._query(now)
         return self.verdicts[constraint]
 
@@ -129,16 +136,21 @@ class ConstraintCondition(py_trees.behaviour.Behaviour):  # type: ignore[misc]
         self.constraint = constraint
         self.monitor = monitor
         self.fact = parse_fact(constraint.text)
-        self.pending = False
         self.violation: Violation | None = None
+        self._was_pending = False
 
     def setup(self, **kwargs: Any) -> None:
         self.monitor.bind(**kwargs)
 
     def initialise(self) -> None:
-        skill = self.monitor.skill
-        self.pending = skill is not None and self.fact is not None and self.fact in skill.achieves()
         self.violation = None
+        self._was_pending = self._pending(self.monitor.skill)
+
+    def _pending(self, skill: SkillLeaf | None) -> bool:
+        """The skill has yet to achieve what this constraint states."""
+        if skill is None or self.fact is None or self.fact not in skill.achieves():
+            return False
+        return self.fact not in skill.achieved_facts()
 
     def update(self) -> Status:
         skill = self.monitor.skill
@@ -150,12 +162,15 @@ class ConstraintCondition(py_trees.behaviour.Behaviour):  # type: ignore[misc]
                 self.feedback_message = "ended by the skill"
                 return Status.RUNNING
         final = skill is not None and skill.status == Status.SUCCESS
-        verdict = self.monitor.verdict(self.constraint, final=final)
+        pending = self._pending(skill)
+        # Just achieved: the held verdict predates it, so ask afresh.
+        armed_now = self._was_pending and not pending
+        self._was_pending = pending
+        verdict = self.monitor.verdict(self.constraint, final=final or armed_now)
         if verdict.satisfied:
-            self.pending = False
             self.feedback_message = f"holds: {verdict}"
             return Status.RUNNING
-        if self.pending and not final:
+        if pending and not final:
             self.feedback_message = f"pending: {verdict}"
             return Status.RUNNING
         assert self.monitor.clock is not None

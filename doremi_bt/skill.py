@@ -83,8 +83,13 @@ class SkillLeaf(py_trees.behaviour.Behaviour):  # type: ignore[misc]
         """Leave the robot safe: called once when the skill ends, succeeds, fails or is aborted."""
 
     def achieves(self) -> frozenset[Fact]:
-        """Facts this skill makes true; a constraint stating one is pending until it first holds."""
+        """Facts this skill makes true; a constraint stating one is pending until achieved."""
         return frozenset()
+
+    def achieved_facts(self) -> frozenset[Fact]:
+        """Facts of ``achieves()`` the skill has made true so far (a pick, once it has grasped).
+        By default none until the skill succeeds: such constraints get only the final check."""
+        return self.achieves() if self.status == Status.SUCCESS else frozenset()
 
     def ended_facts(self) -> frozenset[Fact]:
         """Facts this skill has deliberately ended so far (a place releases what it held)."""

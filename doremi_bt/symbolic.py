@@ -207,6 +207,9 @@ class SymbolicPick(_SymbolicSkill):
     def achieves(self) -> frozenset[Fact]:
         return frozenset({Fact("holding", (self.args[0],))})
 
+    def achieved_facts(self) -> frozenset[Fact]:
+        return self.achieves() if getattr(self, "acted", False) else frozenset()
+
     def update(self) -> Status:
         block = self.world.check_object(self.args[0])
         if not self.acted and self.elapsed_s() >= self.duration_s / 2:
@@ -234,6 +237,9 @@ class SymbolicPlace(_SymbolicSkill):
     def achieves(self) -> frozenset[Fact]:
         block, receptacle = self.args
         return frozenset({Fact("on", (block, receptacle)), Fact("in", (block, receptacle))})
+
+    def achieved_facts(self) -> frozenset[Fact]:
+        return self.achieves() if getattr(self, "acted", False) else frozenset()
 
     def ended_facts(self) -> frozenset[Fact]:
         return frozenset({Fact("holding", (self.args[0],))}) if getattr(self, "acted", False) else frozenset()

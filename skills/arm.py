@@ -45,6 +45,10 @@ class ArmPick(_ArmSkill):
     def achieves(self) -> frozenset[Fact]:
         return frozenset({Fact("holding", (self.args[0],))})
 
+    def achieved_facts(self) -> frozenset[Fact]:
+        grasped = self.motion is not None and self.motion.phase in ("lift", "done")
+        return self.achieves() if grasped else frozenset()
+
 
 class ArmPlace(_ArmSkill):
     """Carry the held block above the receptacle, lower it, release, retreat."""
@@ -58,6 +62,11 @@ class ArmPlace(_ArmSkill):
     def achieves(self) -> frozenset[Fact]:
         block, receptacle = self.args
         return frozenset({Fact("on", (block, receptacle)), Fact("in", (block, receptacle))})
+
+    def achieved_facts(self) -> frozenset[Fact]:
+        # After the release wait the block has settled; only then should it be on the receptacle.
+        placed = self.motion is not None and self.motion.phase in ("retreat", "done")
+        return self.achieves() if placed else frozenset()
 
     def ended_facts(self) -> frozenset[Fact]:
         released = self.motion is not None and self.motion.phase in ("release", "retreat", "done")

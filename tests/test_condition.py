@@ -10,7 +10,13 @@ from doremi_bt.condition import ConstraintCondition, StepMonitor
 from doremi_bt.detector import Verdict, to_verdicts
 from doremi_bt.errors import DetectorError
 from doremi_bt.plan import Constraint
+from doremi_bt.episode import Episode, EpisodeLimits
+from doremi_bt.facts import Fact
+from doremi_bt.planner import ScriptedPlanner
+from doremi_bt.skill import SkillLeaf, SkillRegistry
+from doremi_bt.symbolic import SymbolicWorld
 from doremi_bt.testing import ScriptedDetector, assert_statuses, make_symbolic_episode, node
+from trees.doremi import DoReMi
 
 TWO_STEPS = """
 (1) Pick the red block, [Constraint: The robot is holding red block, the brown block is on the table],
@@ -23,10 +29,12 @@ def test_detector_is_asked_every_period_with_all_constraints_in_one_call(ticks):
     episode = make_symbolic_episode(TWO_STEPS, detector=detector)
     ticks(episode, 21)  # t = 0.00 .. 1.00 s: the pick runs for 1 s and succeeds on tick 21
     times = [round(t, 2) for t, _ in detector.calls]
-    assert times == [0.0, 0.2, 0.4, 0.6, 0.8, 1.0, 1.0]  # the last: the place's first query
+    # Every 0.2 s; at 0.5 s the grasp arms "holding" and asks afresh (off the schedule, which
+    # stays put); at 1.0 s the pick's query and then the place's first query.
+    assert times == [0.0, 0.2, 0.4, 0.5, 0.6, 0.8, 1.0, 1.0]
     assert detector.calls[0][1] == ["The robot is holding red block", "the brown block is on the table"]
     assert detector.calls[-1][1] == ["The robot is holding red block", "the red block is on the brown block"]
-    assert episode.detector_queries == 7
+    assert episode.detector_queries == 8
 
 
 class NaiveCondition(py_trees.behaviour.Behaviour):
@@ -96,16 +104,47 @@ def test_pending_constraint_of_the_skills_own_effect(ticks):
     assert episode.success and not episode.violations
 
 
-def test_final_check_catches_an_effect_that_never_happened(ticks):
-    # The pick reports success but the detector never sees the block held.
+def test_an_effect_is_watched_from_when_the_skill_achieves_it(ticks):
+    # The symbolic pick grasps at 0.5 s; from then the detector must see the block held.
     detector = ScriptedDetector(default=False)
-    episode = make_symbolic_episode(
-        "(1) Pick the red block, [Constraint: The robot is holding red block],", detector=detector
-    )
-    episode.limits = episode.limits.__class__(max_replans=0)
+    plan = "(1) Pick the red block, [Constraint: The robot is holding red block],"
+    episode = make_symbolic_episode(plan, detector=detector, limits=EpisodeLimits(max_replans=0))
     ticks(episode, 40)
-    assert [v.t_s for v in episode.violations] == [1.0]
+    assert [v.t_s for v in episode.violations] == [0.5]  # asked afresh at the grasp, off the schedule
     assert "replanning budget of 0" in episode.failure_reason
+
+
+class Reach(SkillLeaf):
+    """A skill that achieves "holding" but never says when: only the final check applies."""
+
+    skill = "pick"
+    template = "Pick the {obj}"
+
+    def start(self):
+        self.ticks = 0
+
+    def update(self):
+        self.ticks += 1
+        return Status.SUCCESS if self.ticks >= 3 else Status.RUNNING
+
+    def achieves(self):
+        return frozenset({Fact("holding", (self.args[0],))})
+
+
+def test_final_check_catches_an_effect_that_never_happened(ticks):
+    detector = ScriptedDetector(default=False)
+    episode = Episode(
+        task="t",
+        world=SymbolicWorld(),
+        planner=ScriptedPlanner("(1) Pick the red block, [Constraint: The robot is holding red block],"),
+        strategy=DoReMi(SkillRegistry([Reach])),
+        detector=detector,
+        limits=EpisodeLimits(max_replans=0),
+    )
+    episode.build()
+    ticks(episode, 10)  # 1. t=0.00 pending; 3. t=0.10 Reach S -> final check: No -> violation
+    assert [v.t_s for v in episode.violations] == [0.1]
+    assert [round(t, 2) for t, _ in detector.calls] == [0.0, 0.1]
 
 
 def test_place_stops_watching_the_grasp_it_releases(ticks):

@@ -60,7 +60,7 @@ def test_planner_errors_fail_the_episode_but_keep_the_record(tmp_path):
 
     episode = make_symbolic_episode(
         ScriptedPlanner(PLAN),
-        detector=ScriptedDetector({"the red block is on the brown block": [True, False]}),
+        detector=ScriptedDetector(fail_from_s={"The robot is holding red block": 1.3}),
     )
     episode.planner = Broken()
     record = episode.run()

@@ -1,5 +1,6 @@
 """Quick start: a three-step plan, compiled with DoReMi, ticked with a scripted detector that
-reports a violation from tick 30 (t = 1.5 s) on. Run: .venv/bin/python docs/examples/quickstart.py"""
+reports a violation from tick 31 (t = 1.5 s) on: the block slips out of the gripper while it is
+carried. Run: .venv/bin/python docs/examples/quickstart.py"""
 
 import py_trees
 from py_trees.common import Status
@@ -13,8 +14,8 @@ PLAN = """
 (3) Pick the green block, [Constraint: The robot is holding green block, the red block is on the brown block],
 """
 
-# From t = 1.5 s the detector answers No to "the red block is on the brown block".
-detector = ScriptedDetector(fail_from_s={"the red block is on the brown block": 1.5})
+# From t = 1.5 s the detector answers No to "The robot is holding red block".
+detector = ScriptedDetector(fail_from_s={"The robot is holding red block": 1.5})
 episode = make_symbolic_episode(PLAN, strategy="doremi", detector=detector)
 tree = episode.tree
 write_tree_dumps(tree.root, "out/quickstart", "0-start")

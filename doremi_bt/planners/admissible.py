@@ -1,0 +1,78 @@
+"""The admissible next steps of a task: every skill template filled with the scene's names, and Done.
+
+A language model planner chooses among these (the paper scores each one and takes the most
+probable), and free text from a chat model is grounded to one of them. Names come from the task:
+``task.objects`` (things a skill acts on, e.g. "red block") and ``task.receptacles`` (places that
+only receive, e.g. "table", "fixture"). A task with other slot names gives ``task.slot_values``,
+a mapping from slot name to its names.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from doremi_bt.errors import PlannerError
+from doremi_bt.plan import ActionTemplate, Step
+
+DONE_PHRASE = "Done"
+# Slots that take a movable object; every other known slot also accepts receptacles.
+OBJECT_SLOTS = ("obj", "object", "block", "item")
+
+
+@dataclass(frozen=True)
+class AdmissibleStep:
+    """One step a planner may choose: its phrase ("Pick the red block") and its ``Step`` (``None``
+    for Done)."""
+
+    phrase: str
+    step: Step | None
+
+    @property
+    def done(self) -> bool:
+        return self.step is None
+
+    def continuation(self) -> str:
+        """The text after "(n)" in the plan format: " Pick the red block," or " Done."."""
+        return f" {self.phrase}{'.' if self.done else ','}"
+
+
+def slot_values(task: Any, slots: Sequence[str]) -> dict[str, tuple[str, ...]]:
+    """The names each slot accepts, read from the task's ``slot_values``, ``objects`` and
+    ``receptacles``."""
+    given: Mapping[str, Sequence[str]] = getattr(task, "slot_values", None) or {}
+    objects = tuple(getattr(task, "objects", None) or ())
+    receptacles = tuple(getattr(task, "receptacles", None) or ())
+    values: dict[str, tuple[str, ...]] = {}
+    for slot in slots:
+        if slot in given:
+            values[slot] = tuple(given[slot])
+        elif slot in OBJECT_SLOTS:
+            values[slot] = objects
+        elif slot == "receptacle":
+            values[slot] = objects + tuple(r for r in receptacles if r not in objects)
+        else:
+            values[slot] = ()
+        if not values[slot]:
+            raise PlannerError(
+                f"task {type(task).__name__} names nothing for the slot {{{slot}}}; a language-model "
+                f"planner needs the scene's names: give the task 'objects' (for {list(OBJECT_SLOTS)}), "
+                f"'receptacles' (added for {{receptacle}}) or 'slot_values' (a mapping slot -> names)"
+            )
+    return values
+
+
+def admissible_steps(task: Any, actions: Sequence[ActionTemplate] | None = None) -> tuple[AdmissibleStep, ...]:
+    """Every template filled with the task's names (no name twice in one step), then Done."""
+    templates = tuple(actions) if actions is not None else task.skills.actions()
+    found: list[AdmissibleStep] = []
+    for template in templates:
+        values = slot_values(task, template.slots)
+        for args in itertools.product(*(values[slot] for slot in template.slots)):
+            if len(set(args)) != len(args):
+                continue
+            found.append(AdmissibleStep(template.render(args), Step(template.skill, tuple(args))))
+    found.append(AdmissibleStep(DONE_PHRASE, None))
+    return tuple(found)
