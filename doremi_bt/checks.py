@@ -26,7 +26,7 @@ class SuccessCheck(EpisodeNode):
 
     def update(self) -> Status:
         constraints = expected_after(self.constraints, self.skill)
-        verdicts = self.running_episode().ask(constraints, self.source)
+        verdicts = self.running_episode().ask(constraints, self.source, self.name)
         failed = [c.text for c, v in zip(constraints, verdicts, strict=True) if not v.satisfied]
         if failed:
             self.feedback_message = "not satisfied: " + ", ".join(failed)

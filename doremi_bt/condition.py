@@ -44,6 +44,23 @@ class Violation:
     step: str
 
 
+def ask_detector(
+    detector: Detector, world: Any, constraints: Sequence[Constraint], purpose: str, now_s: float
+) -> list[Verdict]:
+    """One detector call on the world's current observation; whatever goes wrong becomes a
+    ``DetectorError`` that names the detector, what it was asked for, and when."""
+    observation = world.observe() if hasattr(world, "observe") else world
+    try:
+        return to_verdicts(detector.detect(observation, constraints), constraints)
+    except DetectorError as error:
+        raise DetectorError(f"{error} (while checking {purpose!r} at t={now_s:.2f} s)") from error
+    except Exception as error:  # any detector bug becomes a clear, attributable error
+        raise DetectorError(
+            f"detector {type(detector).__name__} raised {error!r} while checking {purpose!r} "
+            f"at t={now_s:.2f} s on {[c.text for c in constraints]}"
+        ) from error
+
+
 class StepMonitor:
     """Asks the detector about every constraint of one step, in one call, once per period."""
 
@@ -103,19 +120,7 @@ class StepMonitor:
 
     def _query(self, now: float) -> None:
         assert self.detector is not None
-        observation = self.world.observe() if hasattr(self.world, "observe") else self.world
-        try:
-            answers = self.detector.detect(observation, self.constraints)
-            verdicts = to_verdicts(answers, self.constraints)
-        except DetectorError as error:
-            raise DetectorError(
-                f"{error} (while checking step {self.step_label!r} at t={now:.2f} s)"
-            ) from error
-        except Exception as error:  # any detector bug becomes a clear, attributable error
-            raise DetectorError(
-                f"detector {type(self.detector).__name__} raised {error!r} while checking step "
-                f"{self.step_label!r} at t={now:.2f} s on {[c.text for c in self.constraints]}"
-            ) from error
+        verdicts = ask_detector(self.detector, self.world, self.constraints, self.step_label, now)
         self.queries += 1
         self.last_query_s = now
         self.verdicts = dict(zip(self.constraints, verdicts, strict=True))

@@ -17,8 +17,8 @@ from py_trees.behaviour import Behaviour
 from py_trees.common import Status
 
 from doremi_bt.clock import TIME_EPSILON_S, Clock, SimClock
-from doremi_bt.condition import Violation
-from doremi_bt.detector import Detector, Verdict, to_verdicts
+from doremi_bt.condition import Violation, ask_detector
+from doremi_bt.detector import Detector, Verdict
 from doremi_bt.errors import ConfigError, DoremiError
 from doremi_bt.events import EventLog
 from doremi_bt.facts import as_clause, negate_sentence
@@ -126,6 +126,7 @@ class Episode:
         self._history_labels: list[str] = []
         self.violations: list[Violation] = []
         self._reported_violations = 0
+        self._violations_at_replan = 0
         self._violation_context: dict[str, bool] = {}
         self._seen_disturbances = 0
         self._nodes: list[Behaviour] = []
@@ -286,16 +287,17 @@ class Episode:
         self._violation_context = {}
         return (Feedback(", ".join(dict.fromkeys(texts))),) if texts else ()
 
-    def ask(self, constraints: Sequence[Constraint], source: str = "detector") -> list[Verdict]:
+    def ask(
+        self, constraints: Sequence[Constraint], source: str = "detector", purpose: str = "(scene)"
+    ) -> list[Verdict]:
         """Ask a detector ("detector" or "oracle") about constraints now, outside any step monitor."""
         detector = self.oracle if source == "oracle" else self.detector
         if detector is None:
             raise ConfigError(f"this episode has no {source}; pass {source}=... to Episode")
         if not constraints:
             return []
-        observation = self.world.observe() if hasattr(self.world, "observe") else self.world
-        verdicts = to_verdicts(detector.detect(observation, constraints), constraints)
-        self.record_query("(scene)", constraints, verdicts, source)
+        verdicts = ask_detector(detector, self.world, constraints, purpose, self.clock.now_s)
+        self.record_query(purpose, constraints, verdicts, source)
         return verdicts
 
     def scene_description(self, source: str = "detector") -> Feedback | None:
@@ -355,10 +357,15 @@ class Episode:
         return rollout(self.planner, self.task, history, feedback, self.limits.max_plan_steps)
 
     def _attach_feedback(self, feedback: tuple[Feedback, ...]) -> None:
+        """Put the feedback on the step it is about; a step that reported success but whose
+        constraint was then found violated (its final check) counts as failed."""
+        fresh = {v.step for v in self.violations[self._violations_at_replan :]}
+        self._violations_at_replan = len(self.violations)
         if not feedback or not self.history:
             return
         last = self.history[-1]
-        outcome: Outcome = "failed" if last.outcome == "succeeded" and self.violations else last.outcome
+        violated = last.outcome == "succeeded" and self._history_labels[-1] in fresh
+        outcome: Outcome = "failed" if violated else last.outcome
         self.history[-1] = ExecutedStep(last.step, outcome, last.feedback + feedback)
 
     # -- internals ------------------------------------------------------------------------------

@@ -91,7 +91,7 @@ class ReplanAfterStep(EpisodeNode):
     def update(self) -> Status:
         episode = self.running_episode()
         constraints = expected_after(self.constraints, self.skill)
-        verdicts = episode.ask(constraints, self.source)
+        verdicts = episode.ask(constraints, self.source, self.name)
         failed = [c for c, v in zip(constraints, verdicts, strict=True) if not v.satisfied]
         feedback: list[Feedback] = []
         if constraints:
