@@ -30,7 +30,7 @@ class SimClock:
 
     @property
     def now_s(self) -> float:
-        return self.ticks * self.dt_s
+        return round(self.ticks * self.dt_s, 9)  # 24 * 0.05 is 1.2000000000000002 otherwise
 
     def advance(self, dt_s: float | None = None) -> None:
         """One control period on; ``dt_s``, if given, must be that period."""

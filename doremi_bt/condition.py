@@ -136,13 +136,21 @@ class StepMonitor:
 class ConstraintCondition(py_trees.behaviour.Behaviour):  # type: ignore[misc]
     """RUNNING while its constraint holds, FAILURE (and a recorded violation) when it does not."""
 
-    def __init__(self, constraint: Constraint, monitor: StepMonitor, name: str | None = None) -> None:
+    def __init__(
+        self, constraint: Constraint, monitor: StepMonitor, name: str | None = None, confirmations: int = 1
+    ) -> None:
+        if not (isinstance(confirmations, int) and confirmations >= 1):
+            raise DoremiError(f"confirmations must be an integer >= 1, got {confirmations!r}")
         super().__init__(name or f"{constraint.text}?")
         self.constraint = constraint
         self.monitor = monitor
         self.fact = parse_fact(constraint.text)
+        # Consecutive "No" answers needed to call a violation: 1 is the paper; 2 rides out a noisy
+        # detector's single false negative at the cost of one more period of reaction time.
+        self.confirmations = confirmations
         self.violation: Violation | None = None
         self._was_pending = False
+        self._noes: list[float] = []  # [s] times of the consecutive No answers seen
 
     def setup(self, **kwargs: Any) -> None:
         self.monitor.bind(**kwargs)
@@ -150,6 +158,7 @@ class ConstraintCondition(py_trees.behaviour.Behaviour):  # type: ignore[misc]
     def initialise(self) -> None:
         self.violation = None
         self._was_pending = self._pending(self.monitor.skill)
+        self._noes = []
 
     def _pending(self, skill: SkillLeaf | None) -> bool:
         """The skill has yet to achieve what this constraint states."""
@@ -173,10 +182,17 @@ class ConstraintCondition(py_trees.behaviour.Behaviour):  # type: ignore[misc]
         self._was_pending = pending
         verdict = self.monitor.verdict(self.constraint, final=final or armed_now)
         if verdict.satisfied:
+            self._noes = []
             self.feedback_message = f"holds: {verdict}"
             return Status.RUNNING
         if pending and not final:
             self.feedback_message = f"pending: {verdict}"
+            return Status.RUNNING
+        answered_s = self.monitor.last_query_s
+        if answered_s is not None and answered_s not in self._noes:
+            self._noes.append(answered_s)
+        if len(self._noes) < self.confirmations and not final:
+            self.feedback_message = f"unconfirmed ({len(self._noes)}/{self.confirmations}): {verdict}"
             return Status.RUNNING
         assert self.monitor.clock is not None
         self.violation = Violation(self.constraint.text, self.monitor.clock.now_s, self.monitor.step_label)

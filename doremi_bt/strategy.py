@@ -31,7 +31,12 @@ def skill_leaf(step: Step, index: int, skills: SkillRegistry) -> SkillLeaf:
 
 
 def monitored_skill(
-    step: Step, index: int, skills: SkillRegistry, period_s: float, detector_key: str = "detector"
+    step: Step,
+    index: int,
+    skills: SkillRegistry,
+    period_s: float,
+    detector_key: str = "detector",
+    confirmations: int = 1,
 ) -> Behaviour:
     """The DoReMi step: a Parallel ticking the skill beside one condition per constraint.
 
@@ -43,7 +48,7 @@ def monitored_skill(
         return skill
     monitor = StepMonitor(step.constraints, skill.step_label, period_s, detector_key)
     monitor.skill = skill
-    conditions = [ConstraintCondition(c, monitor) for c in step.constraints]
+    conditions = [ConstraintCondition(c, monitor, confirmations=confirmations) for c in step.constraints]
     return py_trees.composites.Parallel(
         name=skill.step_label,
         policy=ParallelPolicy.SuccessOnSelected(children=[skill], synchronise=False),

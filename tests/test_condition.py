@@ -223,3 +223,22 @@ def test_confused_oracle_draws_from_the_episode_generator():
         ConfusionRates.parse("accuracy=high")
     with pytest.raises(DetectorError, match="known: obstacle/before_finetune"):
         ConfusionRates.parse("kitchen/after")
+
+
+def test_confirmations_ride_out_a_single_false_no(ticks):
+    # One spurious No at 1.2 s during the place: the paper's rule (1) aborts, 2 confirmations do not.
+    script = {"The robot is holding red block": [True] * 8 + [False]}
+    strict = make_symbolic_episode(TWO_STEPS, detector=ScriptedDetector(script))
+    ticks(strict, 80)
+    assert [v.t_s for v in strict.violations] == [1.2]
+    patient = make_symbolic_episode(TWO_STEPS, detector=ScriptedDetector(script), confirmations=2)
+    ticks(patient, 80)
+    assert patient.success and patient.violations == []
+    assert "unconfirmed" not in node(patient, "The robot is holding red block?", 2).feedback_message
+
+
+def test_confirmed_violations_are_reported_a_period_later(ticks):
+    detector = ScriptedDetector(fail_from_s={"The robot is holding red block": 1.3})
+    episode = make_symbolic_episode(TWO_STEPS, detector=detector, confirmations=2)
+    ticks(episode, 40)
+    assert [v.t_s for v in episode.violations] == [1.6]  # No at 1.4 and 1.6
