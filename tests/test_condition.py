@@ -8,10 +8,10 @@ from py_trees.common import ParallelPolicy, Status
 from doremi_bt.clock import ManualClock
 from doremi_bt.condition import ConstraintCondition, StepMonitor
 from doremi_bt.detector import Verdict, to_verdicts
-from doremi_bt.errors import DetectorError
-from doremi_bt.plan import Constraint
 from doremi_bt.episode import Episode, EpisodeLimits
+from doremi_bt.errors import DetectorError
 from doremi_bt.facts import Fact
+from doremi_bt.plan import Constraint
 from doremi_bt.planner import ScriptedPlanner
 from doremi_bt.skill import SkillLeaf, SkillRegistry
 from doremi_bt.symbolic import SymbolicWorld
@@ -240,5 +240,5 @@ def test_confirmations_ride_out_a_single_false_no(ticks):
 def test_confirmed_violations_are_reported_a_period_later(ticks):
     detector = ScriptedDetector(fail_from_s={"The robot is holding red block": 1.3})
     episode = make_symbolic_episode(TWO_STEPS, detector=detector, confirmations=2)
-    ticks(episode, 40)
+    ticks(episode, 33)  # 33. t=1.60
     assert [v.t_s for v in episode.violations] == [1.6]  # No at 1.4 and 1.6
