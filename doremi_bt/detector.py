@@ -12,7 +12,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
-from doremi_bt.errors import DetectorError
+from doremi_bt.errors import DetectorError, UnknownNameError
+from doremi_bt.facts import FACT_FORMS, Fact, parse_fact
 from doremi_bt.plan import Constraint
 
 Answer = float | bool
@@ -137,3 +138,35 @@ class NoisyDetector:
 
     def __repr__(self) -> str:
         return f"NoisyDetector({self.inner!r}, tpr={self.rates.tpr:.3f}, fpr={self.rates.fpr:.3f})"
+
+
+class FactOracle:
+    """Base of ground-truth detectors: each constraint is read as a ``Fact`` and judged on the
+    observed state by ``judge``. A sentence outside the fact grammar, or naming something the
+    world does not have, is an error, never a silent Yes."""
+
+    def state_of(self, observation: Any) -> Any:
+        """What ``judge`` reads, from the observation (reject the wrong kind here)."""
+        return observation
+
+    def judge(self, state: Any, fact: Fact) -> bool:
+        raise NotImplementedError
+
+    def detect(self, observation: Any, constraints: Sequence[Constraint]) -> list[bool]:
+        state = self.state_of(observation)
+        answers = []
+        for constraint in constraints:
+            fact = parse_fact(constraint.text)
+            if fact is None:
+                raise DetectorError(
+                    f"{type(self).__name__} cannot read {constraint.text!r}; "
+                    f"accepted forms: {', '.join(FACT_FORMS)}"
+                )
+            try:
+                answers.append(self.judge(state, fact))
+            except UnknownNameError as error:
+                raise DetectorError(f"constraint {constraint.text!r} names {error}") from None
+        return answers
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}()"

@@ -16,8 +16,9 @@ import numpy as np
 from py_trees.common import Status
 
 from doremi_bt.clock import TIME_EPSILON_S
+from doremi_bt.detector import FactOracle
 from doremi_bt.errors import ConfigError, DetectorError, UnknownNameError, WorldError
-from doremi_bt.facts import Fact, parse_fact
+from doremi_bt.facts import Fact
 from doremi_bt.plan import Constraint
 from doremi_bt.skill import SkillLeaf, SkillRegistry
 
@@ -169,22 +170,16 @@ def evaluate(fact: Fact, state: SymbolicState) -> bool:
     return value != fact.negated
 
 
-class SymbolicOracle:
-    """Ground truth on a ``SymbolicState``; a sentence outside the fact grammar is an error."""
+class SymbolicOracle(FactOracle):
+    """Ground truth on a ``SymbolicState``."""
 
-    def detect(self, observation: Any, constraints: Sequence[Constraint]) -> list[bool]:
+    def state_of(self, observation: Any) -> SymbolicState:
         if not isinstance(observation, SymbolicState):
             raise DetectorError(f"SymbolicOracle needs a SymbolicState, got {type(observation).__name__}")
-        answers = []
-        for constraint in constraints:
-            fact = parse_fact(constraint.text)
-            if fact is None:
-                raise DetectorError(
-                    f"the oracle cannot read {constraint.text!r}; it judges sentences like "
-                    f"'The robot is holding red block' and 'The red block is on the brown block'"
-                )
-            answers.append(evaluate(fact, observation))
-        return answers
+        return observation
+
+    def judge(self, state: Any, fact: Fact) -> bool:
+        return evaluate(fact, state)
 
 
 class _SymbolicSkill(SkillLeaf):

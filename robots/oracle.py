@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from typing import Any
 
-from doremi_bt.errors import DetectorError, UnknownNameError
-from doremi_bt.facts import FACT_FORMS, Fact, parse_fact
-from doremi_bt.plan import Constraint
+from doremi_bt.detector import FactOracle
+from doremi_bt.errors import DetectorError
+from doremi_bt.facts import Fact
 from robots import predicates
 from robots.arm_world import ArmObservation, ArmWorld
 from robots.motions import TABLE, TABLE_TOP_Z_M
@@ -35,28 +34,17 @@ def evaluate(world: ArmWorld, fact: Fact) -> bool:
     return value != fact.negated
 
 
-class ArmOracle:
+class ArmOracle(FactOracle):
     """Answers "The robot is holding red block", "The red block is on the brown block", "The red
     block is in the fixture" from the simulator. A sentence it cannot read is an error, not a Yes."""
 
-    def detect(self, observation: Any, constraints: Sequence[Constraint]) -> list[bool]:
+    def state_of(self, observation: Any) -> ArmWorld:
         world = observation.world if isinstance(observation, ArmObservation) else observation
         if not isinstance(world, ArmWorld):
             raise DetectorError(
                 f"ArmOracle needs an ArmObservation or ArmWorld, got {type(observation).__name__}"
             )
-        answers = []
-        for constraint in constraints:
-            fact = parse_fact(constraint.text)
-            if fact is None:
-                raise DetectorError(
-                    f"the oracle cannot read {constraint.text!r}; accepted forms: {', '.join(FACT_FORMS)}"
-                )
-            try:
-                answers.append(evaluate(world, fact))
-            except UnknownNameError as error:
-                raise DetectorError(f"constraint {constraint.text!r} names {error}") from None
-        return answers
+        return world
 
-    def __repr__(self) -> str:
-        return "ArmOracle()"
+    def judge(self, state: Any, fact: Fact) -> bool:
+        return evaluate(state, fact)
