@@ -149,12 +149,9 @@ def build_episode(spec: RunSpec, events: EventLog | None = None) -> tuple[Episod
 def run(spec: RunSpec) -> EpisodeRecord:
     """Run one episode. Errors in setting it up raise; errors during it end it with a reason."""
     out = Path(spec.dump_dir) if spec.dump_dir is not None else None
-    events = EventLog(out / "events.jsonl" if out is not None else None)
-    try:
-        episode, task = build_episode(spec, events)
-    except BaseException:
-        events.close()
-        raise
+    episode, task = build_episode(spec)
+    # Opened only once the setup succeeded: a bad spec must not empty an earlier run's log.
+    events = episode.events = EventLog(out / "events.jsonl" if out is not None else None)
     dumper = TreeDumper(out, spec.images) if out is not None else None
     try:
         try:

@@ -61,6 +61,16 @@ class _ArmTask(Task):
             world.schedule_drop(self.drop_at_s)
         return world
 
+    @property
+    def objects(self) -> tuple[str, ...]:
+        """The blocks in the scene, for planners that enumerate steps."""
+        return tuple(f"{c} block" for c in self.config.block_colors)
+
+    @property
+    def receptacles(self) -> tuple[str, ...]:
+        """Places that only receive blocks (the place skill accepts the table)."""
+        return ("fixture", "table") if self.config.fixture else ("table",)
+
     def knocked_block(self) -> str:
         return f"{self.config.block_colors[0]} block"
 

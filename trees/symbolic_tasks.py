@@ -12,6 +12,8 @@ from doremi_bt.symbolic import SYMBOLIC_SKILLS, SymbolicOracle, SymbolicWorld, s
 from doremi_bt.task import Task
 
 COLOURS = ("brown", "red", "green", "blue", "yellow")
+RECEPTACLES = ("fixture", "table")  # places that only receive blocks
+PICK_PLACE_BLOCKS = ("red block", "brown block")
 
 
 def _probability(name: str, value: float) -> float:
@@ -34,6 +36,15 @@ class SymbolicStack(Task):
         self.slip_prob = _probability("slip_prob", slip_prob)
         names = [c for c in COLOURS[:blocks]]
         self.instruction = f"Stack blocks in the order of {', '.join(names[:-1])}, and {names[-1]}"
+
+    @property
+    def objects(self) -> tuple[str, ...]:
+        """The blocks in the scene, for planners that enumerate steps."""
+        return self.order
+
+    @property
+    def receptacles(self) -> tuple[str, ...]:
+        return RECEPTACLES
 
     def make_world(self, rng: np.random.Generator, gui: bool = False) -> SymbolicWorld:
         world = SymbolicWorld(
@@ -58,6 +69,15 @@ class SymbolicPickPlace(Task):
 
     def __init__(self, drop_prob_per_s: float = 0.2) -> None:
         self.drop_prob_per_s = _probability("drop_prob_per_s", drop_prob_per_s)
+
+    @property
+    def objects(self) -> tuple[str, ...]:
+        """The blocks in the scene, for planners that enumerate steps."""
+        return PICK_PLACE_BLOCKS
+
+    @property
+    def receptacles(self) -> tuple[str, ...]:
+        return RECEPTACLES
 
     def make_world(self, rng: np.random.Generator, gui: bool = False) -> SymbolicWorld:
         world = SymbolicWorld(colors=("red", "brown"), drop_prob_per_s=self.drop_prob_per_s)

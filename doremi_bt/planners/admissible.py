@@ -64,7 +64,9 @@ def slot_values(task: Any, slots: Sequence[str]) -> dict[str, tuple[str, ...]]:
     return values
 
 
-def admissible_steps(task: Any, actions: Sequence[ActionTemplate] | None = None) -> tuple[AdmissibleStep, ...]:
+def admissible_steps(
+    task: Any, actions: Sequence[ActionTemplate] | None = None
+) -> tuple[AdmissibleStep, ...]:
     """Every template filled with the task's names (no name twice in one step), then Done."""
     templates = tuple(actions) if actions is not None else task.skills.actions()
     found: list[AdmissibleStep] = []

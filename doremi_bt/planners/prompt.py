@@ -73,7 +73,9 @@ class PromptTemplate:
     def from_file(cls, path: str | Path) -> PromptTemplate:
         file = Path(path)
         if not file.is_file():
-            raise ConfigError(f"prompt file {str(file)!r} not found; available: {', '.join(available_prompts())}")
+            raise ConfigError(
+                f"prompt file {str(file)!r} not found; available: {', '.join(available_prompts())}"
+            )
         lines = file.read_text(encoding="utf-8").splitlines()
         return cls("\n".join(line for line in lines if not line.lstrip().startswith("#")).strip(), str(file))
 
