@@ -20,6 +20,13 @@ _PATTERNS: tuple[tuple[str, re.Pattern[str]], ...] = (
     ("in", re.compile(rf"^{_ARTICLE}{_NAME}\s+is\s+(not\s+)?in(?:side)?\s+{_ARTICLE}{_NAME}$")),
     ("at", re.compile(rf"^{_ARTICLE}robot\s+is\s+(not\s+)?at\s+{_ARTICLE}{_NAME}$")),
     ("path_clear", re.compile(rf"^{_ARTICLE}path\s+in\s+front\s+is\s+(not\s+)?clear$")),
+    # The paper's wording of the same fact: "no obstacle in front" holds, "an obstacle" violates it.
+    (
+        "obstacle",
+        re.compile(
+            r"^there\s+is\s+(no|an?)\s+obstacles?\s+(?:in\s+(?:the\s+)?front|ahead)(?:\s+of\s+the\s+robot)?$"
+        ),
+    ),
 )
 FACT_FORMS = (
     "The robot is holding <obj>",
@@ -27,6 +34,7 @@ FACT_FORMS = (
     "The <a> is in the <b>",
     "The robot is at the <place>",
     "The path in front is clear",
+    "There is no obstacle in front",
 )
 
 
@@ -54,7 +62,7 @@ class Fact:
         if self.predicate == "at":
             return f"the robot is {neg}at the {self.args[0]}"
         if self.predicate == "path_clear":
-            return f"the path in front is {neg}clear"
+            return "there is an obstacle in front" if self.negated else "there is no obstacle in front"
         return f"{neg}{self.predicate}({', '.join(self.args)})"
 
 
@@ -70,6 +78,8 @@ def parse_fact(sentence: str) -> Fact | None:
             return Fact(predicate, (groups[1].strip(),), negated=groups[0] is not None)
         if predicate == "path_clear":
             return Fact(predicate, (), negated=groups[0] is not None)
+        if predicate == "obstacle":
+            return Fact("path_clear", (), negated=groups[0] != "no")
         return Fact(predicate, (groups[0].strip(), groups[2].strip()), negated=groups[1] is not None)
     return None
 

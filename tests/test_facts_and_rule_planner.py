@@ -30,6 +30,8 @@ def test_negation_round_trips_through_sentences():
     assert negate_sentence("The red block is on the brown block") == "the red block is not on the brown block"
     assert negate_sentence("the robot is not holding red block") == "the robot is holding red block"
     assert negate_sentence("The lid is open") == "the lid is not open"
+    assert negate_sentence("There is no obstacle in front") == "there is an obstacle in front"
+    assert negate_sentence("there is an obstacle in front") == "there is no obstacle in front"
     assert parse_fact(Fact("on", ("a block", "b block"), True).sentence()) == Fact(
         "on", ("a block", "b block"), True
     )

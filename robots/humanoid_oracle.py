@@ -1,0 +1,61 @@
+"""The humanoid world's ground-truth detector: constraint sentences judged on the simulated state."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+from doremi_bt.errors import DetectorError, UnknownNameError
+from doremi_bt.facts import FACT_FORMS, Fact, parse_fact
+from doremi_bt.plan import Constraint
+from robots import humanoid_predicates as predicates
+from robots.humanoid_world import HumanoidObservation, HumanoidWorld
+
+JUDGED = ("holding", "on", "in", "at", "path_clear")
+
+
+def evaluate(world: HumanoidWorld, fact: Fact) -> bool:
+    """Truth of ``fact`` in ``world``; names outside the world raise ``UnknownNameError``."""
+    if fact.predicate == "holding":
+        value = predicates.holding(world, fact.args[0])
+    elif fact.predicate in ("on", "in"):
+        value = predicates.on(world, *fact.args)
+    elif fact.predicate == "at":
+        value = predicates.at_place(world, fact.args[0])
+    elif fact.predicate == "path_clear":
+        value = predicates.path_clear(world)
+    else:
+        raise DetectorError(
+            f"the humanoid oracle cannot judge {fact.predicate!r} facts; it judges {', '.join(JUDGED)}"
+        )
+    return value != fact.negated
+
+
+class HumanoidOracle:
+    """Answers "The robot is holding the box", "The box is on the gray table", "The robot is at
+    the shelf" and "There is no obstacle in front" from the simulator. A sentence it cannot read
+    is an error, not a Yes."""
+
+    def detect(self, observation: Any, constraints: Sequence[Constraint]) -> list[bool]:
+        world = observation.world if isinstance(observation, HumanoidObservation) else observation
+        if not isinstance(world, HumanoidWorld):
+            raise DetectorError(
+                "HumanoidOracle needs a HumanoidObservation or HumanoidWorld, "
+                f"got {type(observation).__name__}"
+            )
+        answers = []
+        for constraint in constraints:
+            fact = parse_fact(constraint.text)
+            if fact is None:
+                raise DetectorError(
+                    f"the humanoid oracle cannot read {constraint.text!r}; "
+                    f"accepted forms: {', '.join(FACT_FORMS)}"
+                )
+            try:
+                answers.append(evaluate(world, fact))
+            except UnknownNameError as error:
+                raise DetectorError(f"constraint {constraint.text!r} names {error}") from None
+        return answers
+
+    def __repr__(self) -> str:
+        return "HumanoidOracle()"
