@@ -45,12 +45,15 @@ class Grid:
     paper_column: Mapping[str, str]
     strategy_titles: Mapping[str, str]
     panels: Sequence[Panel] = field(default_factory=list)
+    # Where the paper reports a strategy's times under another column (Table 2: DoReMi-FT).
+    paper_time_column: Mapping[str, str] = field(default_factory=dict)
     seeds: int = 4
     episodes: int = 12
 
     def paper_value(self, setting: Setting, strategy: str, suffix: str) -> float | None:
         row = self.paper.get((self.paper_task.get(setting.task, setting.task), setting.disturbance))
-        column = self.paper_column.get(strategy)
+        timed = suffix.startswith("time")
+        column = (self.paper_time_column.get(strategy) if timed else None) or self.paper_column.get(strategy)
         if row is None or column is None:
             return None
         text = row.get(f"{column}_{suffix}", "")

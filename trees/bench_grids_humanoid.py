@@ -39,6 +39,8 @@ HUMANOID = Grid(
         "doremi": "doremi",
         "im-oracle": "im_oracle",
     },
+    # The paper gives times for DoReMi-FT (its fine-tuned detector), not plain DoReMi.
+    paper_time_column={"doremi": "doremi_ft"},
     strategy_titles={
         "saycan": "SayCan",
         "inner-monologue": "IM",
