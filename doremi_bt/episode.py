@@ -201,7 +201,12 @@ class Episode:
 
     def run(self) -> EpisodeRecord:
         while not self.tick():
-            self.step_world()
+            try:
+                self.step_world()
+            except DoremiError as error:
+                self.fail(f"the world failed: {error}")
+                self._halt_tree()
+                break
         return self.finalise()
 
     def finalise(self) -> EpisodeRecord:

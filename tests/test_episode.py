@@ -141,3 +141,18 @@ def test_symbolic_world_uses_only_its_generator():
             world.attach("red block")
             world.release("red block", "brown block")
     assert a.support == b.support and len(a.disturbances) == len(b.disturbances)
+
+
+def test_a_world_that_fails_ends_the_episode_with_its_reason():
+    from doremi_bt.errors import WorldError
+
+    class Collapsing(SymbolicWorld):
+        def step(self, dt_s):
+            super().step(dt_s)
+            if self.time_s > 0.3:
+                raise WorldError("the simulator lost its connection")
+
+    episode = make_symbolic_episode(PLAN, world=Collapsing())
+    record = episode.run()
+    assert record.failure_reason == "the world failed: the simulator lost its connection"
+    assert node(episode, "pick(red block)").status == Status.INVALID and record.steps
