@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from typing import Any
 
-from doremi_bt.errors import DetectorError, UnknownNameError
-from doremi_bt.facts import FACT_FORMS, Fact, parse_fact
-from doremi_bt.plan import Constraint
+from doremi_bt.detector import FactOracle
+from doremi_bt.errors import DetectorError
+from doremi_bt.facts import Fact
 from robots import humanoid_predicates as predicates
 from robots.humanoid_world import HumanoidObservation, HumanoidWorld
 
@@ -31,31 +30,19 @@ def evaluate(world: HumanoidWorld, fact: Fact) -> bool:
     return value != fact.negated
 
 
-class HumanoidOracle:
+class HumanoidOracle(FactOracle):
     """Answers "The robot is holding the box", "The box is on the gray table", "The robot is at
     the shelf" and "There is no obstacle in front" from the simulator. A sentence it cannot read
     is an error, not a Yes."""
 
-    def detect(self, observation: Any, constraints: Sequence[Constraint]) -> list[bool]:
+    def state_of(self, observation: Any) -> HumanoidWorld:
         world = observation.world if isinstance(observation, HumanoidObservation) else observation
         if not isinstance(world, HumanoidWorld):
             raise DetectorError(
                 "HumanoidOracle needs a HumanoidObservation or HumanoidWorld, "
                 f"got {type(observation).__name__}"
             )
-        answers = []
-        for constraint in constraints:
-            fact = parse_fact(constraint.text)
-            if fact is None:
-                raise DetectorError(
-                    f"the humanoid oracle cannot read {constraint.text!r}; "
-                    f"accepted forms: {', '.join(FACT_FORMS)}"
-                )
-            try:
-                answers.append(evaluate(world, fact))
-            except UnknownNameError as error:
-                raise DetectorError(f"constraint {constraint.text!r} names {error}") from None
-        return answers
+        return world
 
-    def __repr__(self) -> str:
-        return "HumanoidOracle()"
+    def judge(self, state: Any, fact: Fact) -> bool:
+        return evaluate(state, fact)
