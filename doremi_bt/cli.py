@@ -20,6 +20,7 @@ from doremi_bt.registry import BENCHMARKS, DETECTORS, PLANNERS, STRATEGIES, TASK
 from doremi_bt.replay import replay_lines
 from doremi_bt.runner import RunSpec, make_task, run
 from doremi_bt.timeline import format_timeline
+from doremi_bt.vlm import cli as vlm_cli
 
 EXIT_FAILED_EPISODE = 1
 EXIT_BAD_INPUT = 2
@@ -96,6 +97,13 @@ def _parser() -> argparse.ArgumentParser:
         "--drop-at", type=float, metavar="S", help="drop the held block at S seconds (arm tasks)"
     )
     run_cmd.add_argument("--strategy-option", action="append", default=[], metavar="KEY=VALUE")
+    run_cmd.add_argument(
+        "--task-option",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="any task option, e.g. density=0.3",
+    )
 
     render = commands.add_parser("render", help="compile a plan file and dump its tree")
     render.add_argument("planfile")
@@ -125,6 +133,7 @@ def _parser() -> argparse.ArgumentParser:
     bench.add_argument("--no-progress", action="store_true")
 
     commands.add_parser("list", help="list registered tasks, strategies, detectors, planners and benchmarks")
+    vlm_cli.add_commands(commands)
     return parser
 
 
@@ -132,6 +141,7 @@ def _run(args: argparse.Namespace) -> int:
     task_options = {
         option: getattr(args, flag) for flag, option in TASK_FLAGS.items() if getattr(args, flag) is not None
     }
+    task_options.update(_options(args.task_option))
     spec = RunSpec(
         task=args.task,
         strategy=args.strategy,
@@ -276,6 +286,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _replay(args)
         if args.command == "bench":
             return _bench(args)
+        if args.command == "detector":
+            return vlm_cli.run(args)
         return _list()
     except DoremiError as error:
         print(f"doremi-bt: error: {error}", file=sys.stderr)

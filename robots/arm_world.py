@@ -452,6 +452,17 @@ class ArmWorld:
         self._q_target = np.clip(q, self.ik.lower, self.ik.upper)
         self._qd_target = np.zeros(6) if qd is None else np.asarray(qd, dtype=float).copy()
 
+    def set_arm_joint_positions(self, q: np.ndarray) -> None:
+        """Teleport the arm to joint positions [rad] (at rest) and hold them there."""
+        self._require_reset()
+        q = np.asarray(q, dtype=float)
+        if q.shape != (6,):
+            raise ConfigError(f"set_arm_joint_positions needs 6 joint positions [rad], got shape {q.shape}")
+        q = np.clip(q, self.ik.lower, self.ik.upper)
+        for j, value in zip(self._joints, q, strict=True):
+            p.resetJointState(self._robot, j, float(value), 0.0, physicsClientId=self._cid)
+        self.set_arm_targets(q)
+
     def hold_arm(self) -> None:
         """Stop where the arm is now: hold the measured joint positions, zero velocity."""
         self.set_arm_targets(self.arm_joint_positions())
@@ -519,6 +530,40 @@ class ArmWorld:
         p.setCollisionFilterPair(self._robot, body, self._tip, -1, 0, physicsClientId=cid)
         self._held = self._body_to_block[body]
 
+    def attach_to_suction(self, name: str) -> None:
+        """Attach block ``name`` to the suction cup where it is now (builds dataset scenes directly).
+
+        The block keeps its pose relative to the tip; place it under the tip first. Suction is
+        switched on, as after a pick.
+        """
+        self._require_reset()
+        if not self.is_block(name):
+            raise WorldError(f"only blocks can be attached, not {name!r}; blocks: {list(self._block_names)}")
+        self._release()
+        cid = self._cid
+        body = self._names[name]
+        tip = p.getLinkState(self._robot, self._tip, computeForwardKinematics=True, physicsClientId=cid)
+        block_pos, block_orn = p.getBasePositionAndOrientation(body, physicsClientId=cid)
+        inv_pos, inv_orn = p.invertTransform(tip[4], tip[5], physicsClientId=cid)
+        rel_pos, rel_orn = p.multiplyTransforms(inv_pos, inv_orn, block_pos, block_orn, physicsClientId=cid)
+        self._constraint = p.createConstraint(
+            parentBodyUniqueId=self._robot,
+            parentLinkIndex=self._tip,
+            childBodyUniqueId=body,
+            childLinkIndex=-1,
+            jointType=p.JOINT_FIXED,
+            jointAxis=(0, 0, 0),
+            parentFramePosition=rel_pos,
+            childFramePosition=(0, 0, 0),
+            parentFrameOrientation=rel_orn,
+            childFrameOrientation=(0, 0, 0, 1),
+            physicsClientId=cid,
+        )
+        p.changeConstraint(self._constraint, maxForce=SUCTION_MAX_FORCE_N, physicsClientId=cid)
+        p.setCollisionFilterPair(self._robot, body, self._tip, -1, 0, physicsClientId=cid)
+        self._suction_on = True
+        self._held = name
+
     def schedule_drop(self, at_s: float) -> None:
         """Drop whatever is held at sim time ``at_s`` (a scripted drop, for tests and demos)."""
         if not at_s >= 0:
@@ -527,6 +572,8 @@ class ArmWorld:
 
     def _drop_held(self) -> None:
         held = self._held
+        if held is None:
+            return
         self._release()
         self._suction_on = False  # the cup lost its seal; it would re-grab the falling block
         self._record("drop", held, f"{held} dropped from the suction cup")
@@ -570,6 +617,21 @@ class ArmWorld:
     def object_pose(self, name: str) -> Pose:
         pos, orn = p.getBasePositionAndOrientation(self._body(name), physicsClientId=self._cid)
         return Pose(np.array(pos), np.array(orn))
+
+    def set_object_pose(self, name: str, position_m: np.ndarray, orientation_xyzw: np.ndarray) -> None:
+        """Teleport an object (at rest) to a pose; for building dataset scenes without physics."""
+        body = self._body(name)
+        position = np.asarray(position_m, dtype=float).reshape(-1)
+        orientation = np.asarray(orientation_xyzw, dtype=float).reshape(-1)
+        if position.shape != (3,) or orientation.shape != (4,):
+            raise ConfigError(
+                f"set_object_pose({name!r}): accepted: a position of 3 values [m] and a quaternion "
+                f"(x, y, z, w); got shapes {position.shape} and {orientation.shape}"
+            )
+        p.resetBasePositionAndOrientation(
+            body, position.tolist(), orientation.tolist(), physicsClientId=self._cid
+        )
+        p.resetBaseVelocity(body, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), physicsClientId=self._cid)
 
     def object_velocity(self, name: str) -> np.ndarray:
         """Linear velocity [m/s]."""
@@ -683,6 +745,25 @@ class ArmWorld:
             physicsClientId=cid,
         )
         return np.asarray(rgba, dtype=np.uint8).reshape(size, size, 4)[:, :, :3].copy()
+
+    def render_object_mask(self) -> np.ndarray:
+        """Which object each camera pixel shows: (H, W) int16, an index into :meth:`object_names`, or -1.
+
+        Same camera as :meth:`render_rgb`; -1 is the table, the floor, the robot or the sky.
+        """
+        self._require_reset()
+        size = self.config.camera_size_px
+        cid = self._cid
+        view = p.computeViewMatrix(CAMERA_EYE_M, CAMERA_TARGET_M, (0, 0, 1), physicsClientId=cid)
+        proj = p.computeProjectionMatrixFOV(CAMERA_FOV_DEG, 1.0, 0.05, 5.0, physicsClientId=cid)
+        _, _, _, _, segmentation = p.getCameraImage(
+            size, size, view, proj, renderer=p.ER_TINY_RENDERER, physicsClientId=cid
+        )
+        bodies = np.asarray(segmentation, dtype=np.int64).reshape(size, size) & ((1 << 24) - 1)
+        mask = np.full((size, size), -1, dtype=np.int16)
+        for index, name in enumerate(self.object_names()):
+            mask[bodies == self._names[name]] = index
+        return mask
 
     def observe(self) -> ArmObservation:
         self._require_reset()

@@ -74,9 +74,12 @@ class Question:
 
 @dataclass
 class SceneSet:
-    """Images (N, H, W, 3) uint8, support classes (N, len(COLORS)) and the questions on them."""
+    """Images (N, H, W, 3) uint8, object masks (N, H, W) int8, support classes (N, len(COLORS)) and
+    the questions on them. A mask pixel is the index of the block's colour in ``COLORS``,
+    ``len(COLORS)`` for the fixture, or -1."""
 
     images: np.ndarray
+    masks: np.ndarray
     supports: np.ndarray
     questions: list[Question]
     config: DatasetConfig
@@ -87,6 +90,7 @@ class SceneSet:
         np.savez_compressed(
             out,
             images=self.images,
+            masks=self.masks,
             supports=self.supports,
             q_scene=np.array([q.scene for q in self.questions], dtype=np.int32),
             q_text=np.array([q.text for q in self.questions]),
@@ -110,10 +114,15 @@ class SceneSet:
             questions = [
                 Question(int(s), str(t), bool(label), str(k), bool(h))
                 for s, t, label, k, h in zip(
-                    data["q_scene"], data["q_text"], data["q_label"], data["q_kind"], data["q_hard"], strict=True
+                    data["q_scene"],
+                    data["q_text"],
+                    data["q_label"],
+                    data["q_kind"],
+                    data["q_hard"],
+                    strict=True,
                 )
             ]
-            return cls(data["images"], data["supports"], questions, config)
+            return cls(data["images"], data["masks"], data["supports"], questions, config)
         except (KeyError, ValueError, TypeError, OSError) as error:
             raise ConfigError(
                 f"{str(source)!r} is not a scene set written by 'doremi-bt detector dataset': {error}"
@@ -173,9 +182,7 @@ class SceneGenerator:
             order = order[len(column) :]
         spots = self._spots(len(columns) + 1, rng)
         fixture_xy = spots.pop()
-        world.set_object_pose(
-            FIXTURE_NAME, np.array([*fixture_xy, 0.005]), np.array([0, 0, 0, 1.0])
-        )
+        world.set_object_pose(FIXTURE_NAME, np.array([*fixture_xy, 0.005]), np.array([0, 0, 0, 1.0]))
         scene: dict[str, Any] = {"fixture": fixture_xy}
         top_z: dict[str, float] = {}
         for column, xy in zip(columns, spots, strict=True):
@@ -245,10 +252,25 @@ class SceneGenerator:
         world = self.world
         holding = rng.random() < 0.45
         # a held block is the top of its column (as after a pick)
-        tops = [c for c in present if not any(top_z.get(o, -1) > top_z.get(c, -1) and _same_column(world, c, o) for o in present)]
+        tops = [
+            c
+            for c in present
+            if not any(top_z.get(o, -1) > top_z.get(c, -1) and _same_column(world, c, o) for o in present)
+        ]
         held = str(tops[int(rng.integers(len(tops)))]) if holding and tops else None
         others = [c for c in present if c != held]
-        if held is not None and others and rng.random() < 0.5:
+        branch = rng.random()
+        if held is not None and branch < 0.35:  # just picked: lifted a little off where it rested
+            xy = world.object_position(f"{held} block")[:2] + rng.uniform(-0.004, 0.004, size=2)
+            lift = float(rng.choice([rng.uniform(0.003, 0.015), rng.uniform(0.015, 0.08)]))
+            tip_z = world.bottom_z(f"{held} block") + lift + 2 * BLOCK_HALF_M
+        elif held is None and present and branch < 0.35:  # about to pick: the cup just above a block
+            target_block = present[int(rng.integers(len(present)))]
+            xy = world.object_position(f"{target_block} block")[:2] + rng.uniform(-0.005, 0.005, size=2)
+            # as during a pick's descent, or right after a place released the block (cup just above it)
+            gap = float(rng.choice([rng.uniform(0.002, 0.01), rng.uniform(0.01, 0.08)]))
+            tip_z = world.top_z(f"{target_block} block") + gap
+        elif held is not None and others and branch < 0.65:
             below = others[int(rng.integers(len(others)))]
             xy = world.object_position(f"{below} block")[:2] + rng.uniform(-0.01, 0.01, size=2)
             clearance = float(rng.choice([rng.uniform(0.006, 0.015), rng.uniform(0.015, 0.12)]))
@@ -270,9 +292,8 @@ class SceneGenerator:
 
     # ---------------------------------------------------------------- labels
     def _supports(self, present: list[str]) -> np.ndarray:
-        from robots.oracle import evaluate
-
         from doremi_bt.facts import Fact
+        from robots.oracle import evaluate
 
         world = self.world
         row = np.zeros(len(COLORS), dtype=np.int64)
@@ -295,9 +316,8 @@ class SceneGenerator:
         return row
 
     def _questions(self, index: int, present: list[str], scene: dict[str, Any]) -> list[Question]:
-        from robots.oracle import evaluate
-
         from doremi_bt.facts import parse_fact
+        from robots.oracle import evaluate
 
         rng, world = self.rng, self.world
         held = world.held_object()
@@ -309,12 +329,14 @@ class SceneGenerator:
             for b in present:
                 if a == b or not self._pair_in_split(a, b):
                     continue
-                near = np.linalg.norm(world.object_position(f"{a} block")[:2] - world.object_position(f"{b} block")[:2])
+                near = np.linalg.norm(
+                    world.object_position(f"{a} block")[:2] - world.object_position(f"{b} block")[:2]
+                )
                 candidates.append(("on", a, b, bool(near < 0.09)))
         yes: list[Question] = []
         no: list[Question] = []
-        for kind, a, b, hard in candidates:
-            text = _sentence(kind, a, b, capital=bool(rng.random() < 0.5))
+        for kind, a, b_name, hard in candidates:
+            text = _sentence(kind, a, b_name, capital=bool(rng.random() < 0.5))
             fact = parse_fact(text)
             assert fact is not None, text
             label = evaluate(world, fact)
@@ -333,14 +355,16 @@ class SceneGenerator:
     def generate(self) -> SceneSet:
         size = self.config.image_size_px
         images = np.zeros((self.config.scenes, size, size, 3), dtype=np.uint8)
+        masks = np.zeros((self.config.scenes, size, size), dtype=np.int8)
         supports = np.zeros((self.config.scenes, len(COLORS)), dtype=np.int64)
         questions: list[Question] = []
         for index in range(self.config.scenes):
             present, scene = self._place_scene()
             images[index] = self.world.render_rgb()
+            masks[index] = self.world.render_object_mask()  # object_names(): COLORS, then the fixture
             supports[index] = self._supports(present)
             questions += self._questions(index, present, scene)
-        return SceneSet(images, supports, questions, self.config)
+        return SceneSet(images, masks, supports, questions, self.config)
 
 
 def _pick(pool: list[Question], count: int, rng: np.random.Generator, prefer_hard: bool) -> list[Question]:

@@ -1,0 +1,62 @@
+"""Per-batch latency of the VLM detector: one camera frame, a step's constraints, one call.
+
+The frame is rendered once (rendering is the world's cost, not the detector's); each repeat runs
+the detector's whole path — image preprocessing, one vision pass, one batched language-model pass,
+Yes/No scoring. Run: .venv/bin/python benchmarks/bench_vlm.py [--model DIR] [--threads 1]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import time
+
+import numpy as np
+
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+
+from doremi_bt.plan import Constraint
+from doremi_bt.vlm.detector import BUNDLED_WEIGHTS, Blip2Detector, DetectorOptions
+from robots.arm_world import ArmWorld, ArmWorldConfig
+
+CONSTRAINTS = (
+    Constraint("The robot is holding green block"),
+    Constraint("the green block is on the red block"),
+    Constraint("the red block is on the brown block"),
+)
+TARGET_MS = 10.0
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--model", default=str(BUNDLED_WEIGHTS))
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--repeats", type=int, default=200)
+    parser.add_argument("--camera-size-px", type=int, default=64)
+    args = parser.parse_args()
+
+    detector = Blip2Detector(args.model, DetectorOptions(threads=args.threads))
+    with ArmWorld(ArmWorldConfig(camera_size_px=args.camera_size_px)) as world:
+        world.reset(np.random.default_rng(0))
+        frame = world.render_rgb()
+    for _ in range(10):  # warm-up
+        detector.detect(frame, CONSTRAINTS)
+    times_ms = []
+    for _ in range(args.repeats):
+        start = time.perf_counter()
+        detector.detect(frame, CONSTRAINTS)
+        times_ms.append((time.perf_counter() - start) * 1e3)
+    times_ms.sort()
+    median = statistics.median(times_ms)
+    p90 = times_ms[int(0.9 * len(times_ms)) - 1]
+    print(
+        f"{args.model}: batch of {len(CONSTRAINTS)} constraints on a {args.camera_size_px} px frame, "
+        f"{args.threads} thread(s): median {median:.2f} ms, p90 {p90:.2f} ms, min {times_ms[0]:.2f} ms "
+        f"over {args.repeats} calls "
+        f"(target <= {TARGET_MS:.0f} ms: {'met' if median <= TARGET_MS else 'missed'})"
+    )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,172 @@
+"""``doremi-bt detector dataset|train|eval|finetune``: build, train, judge and adapt the VLM detector.
+
+Heavy imports (torch, transformers, pybullet) happen inside the commands, so ``doremi-bt run``
+stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from typing import Any
+
+DEFAULT_TRAIN_SET = "out/vlm/train.npz"  # doremi-bt detector dataset writes here by default
+DEFAULT_HELDOUT_SET = "out/vlm/heldout.npz"
+
+
+def add_commands(subparsers: Any) -> None:
+    detector = subparsers.add_parser("detector", help="build, train, evaluate and fine-tune the VLM detector")
+    commands = detector.add_subparsers(dest="detector_command", required=True)
+
+    dataset = commands.add_parser("dataset", help="render labelled arm-world scenes with questions")
+    dataset.add_argument("--out", default=DEFAULT_TRAIN_SET, help="the .npz to write")
+    dataset.add_argument("--scenes", type=int, default=20000)
+    dataset.add_argument(
+        "--split", default="train", help="train | heldout (disjoint layouts and colour pairs)"
+    )
+    dataset.add_argument("--seed", type=int, default=0)
+    dataset.add_argument("--image-size-px", type=int, default=64)
+    dataset.add_argument("--questions-per-scene", type=int, default=8)
+
+    train = commands.add_parser("train", help="train the small BLIP-2 from scratch (staged)")
+    train.add_argument("--train-set", default=DEFAULT_TRAIN_SET)
+    train.add_argument("--heldout-set", default=DEFAULT_HELDOUT_SET, help="evaluated at each checkpoint")
+    train.add_argument("--out", default="out/vlm/model", help="model folder to write")
+    train.add_argument("--seed", type=int, default=0)
+    train.add_argument("--vision-steps", type=int, default=3000)
+    train.add_argument("--language-steps", type=int, default=6000)
+    train.add_argument("--joint-steps", type=int, default=1000)
+    train.add_argument("--batch-images", type=int, default=48)
+    train.add_argument("--batch-questions", type=int, default=128)
+    train.add_argument("--threads", type=int, default=1, help="torch threads (the machine is shared)")
+    train.add_argument("--vision-lr", type=float, default=1e-3)
+    train.add_argument("--language-lr", type=float, default=1e-3)
+    train.add_argument("--joint-lr", type=float, default=1e-4)
+    train.add_argument(
+        "--vision-from", default=None, help="take the vision tower from this model folder and skip stage 1"
+    )
+    train.add_argument(
+        "--resume-from", default=None, help="continue from all weights of this model folder (stage 1 skipped)"
+    )
+
+    evaluate = commands.add_parser("eval", help="accuracy and TP/FN/FP/TN on a scene set")
+    evaluate.add_argument("--model", default=None, help="checkpoint folder (default: the bundled weights)")
+    evaluate.add_argument("--scenes", default=DEFAULT_HELDOUT_SET)
+    evaluate.add_argument("--threshold", type=float, default=0.5)
+    evaluate.add_argument("--threads", type=int, default=1)
+
+    finetune = commands.add_parser("finetune", help="LoRA-adapt a detector to a new scene set (peft)")
+    finetune.add_argument("--model", default=None, help="checkpoint folder (default: the bundled weights)")
+    finetune.add_argument("--adapt-set", required=True, help="scene set to take the small training set from")
+    finetune.add_argument(
+        "--eval-set", required=True, help="scene set for the before/after confusion matrices"
+    )
+    finetune.add_argument("--out", default="out/vlm/finetuned")
+    finetune.add_argument("--pairs", type=int, default=128)
+    finetune.add_argument("--steps", type=int, default=150)
+    finetune.add_argument("--rank", type=int, default=8)
+    finetune.add_argument("--lr", type=float, default=2e-3)
+    finetune.add_argument("--seed", type=int, default=0)
+    finetune.add_argument("--threads", type=int, default=1)
+
+
+def _dataset(args: argparse.Namespace) -> int:
+    from doremi_bt.vlm.dataset import DatasetConfig, generate_scenes
+
+    config = DatasetConfig(
+        scenes=args.scenes,
+        image_size_px=args.image_size_px,
+        seed=args.seed,
+        split=args.split,
+        questions_per_scene=args.questions_per_scene,
+    )
+    start = time.perf_counter()
+    scenes = generate_scenes(config)
+    path = scenes.save(args.out)
+    labels = [q.label for q in scenes.questions]
+    hard = sum(q.hard for q in scenes.questions)
+    print(
+        f"wrote {path}: {len(scenes.images)} scenes, {len(labels)} questions ({sum(labels)} yes, "
+        f"{len(labels) - sum(labels)} no, {hard} hard negatives) in {time.perf_counter() - start:.1f} s"
+    )
+    return 0
+
+
+def _train(args: argparse.Namespace) -> int:
+    from doremi_bt.vlm.train import TrainConfig, train
+
+    config = TrainConfig(
+        train_set=args.train_set,
+        heldout_set=args.heldout_set or None,
+        out_dir=args.out,
+        seed=args.seed,
+        vision_steps=args.vision_steps,
+        language_steps=args.language_steps,
+        joint_steps=args.joint_steps,
+        batch_images=args.batch_images,
+        batch_questions=args.batch_questions,
+        threads=args.threads,
+        vision_lr=args.vision_lr,
+        language_lr=args.language_lr,
+        joint_lr=args.joint_lr,
+        vision_from=args.vision_from,
+        resume_from=args.resume_from,
+    )
+    train(config)
+    return 0
+
+
+def _model_dir(argument: str | None) -> str:
+    from doremi_bt.vlm.detector import BUNDLED_WEIGHTS
+
+    return argument if argument else str(BUNDLED_WEIGHTS)
+
+
+def _eval(args: argparse.Namespace) -> int:
+    import torch
+    from transformers import AutoImageProcessor, AutoTokenizer, Blip2ForConditionalGeneration
+
+    from doremi_bt.vlm.dataset import SceneSet
+    from doremi_bt.vlm.detector import check_model_folder
+    from doremi_bt.vlm.evaluate import evaluate_model
+
+    torch.set_num_threads(args.threads)
+    folder = check_model_folder(_model_dir(args.model))
+    scenes = SceneSet.load(args.scenes)
+    model = Blip2ForConditionalGeneration.from_pretrained(folder, local_files_only=True)
+    tokenizer = AutoTokenizer.from_pretrained(folder, local_files_only=True)
+    processor = AutoImageProcessor.from_pretrained(folder, local_files_only=True)
+    result = evaluate_model(model, tokenizer, processor, scenes, args.threshold)
+    print(f"{folder} on {args.scenes} (threshold {args.threshold}); positive = the constraint holds")
+    print(result.table())
+    return 0
+
+
+def _finetune(args: argparse.Namespace) -> int:
+    from doremi_bt.vlm.finetune import FinetuneConfig, finetune
+
+    config = FinetuneConfig(
+        model_dir=_model_dir(args.model),
+        adapt_set=args.adapt_set,
+        eval_set=args.eval_set,
+        out_dir=args.out,
+        pairs=args.pairs,
+        steps=args.steps,
+        rank=args.rank,
+        lr=args.lr,
+        seed=args.seed,
+        threads=args.threads,
+    )
+    result = finetune(config)
+    print("before fine-tuning:")
+    print(result.before.table())
+    print("after fine-tuning:")
+    print(result.after.table())
+    print(f"wrote {result.out_dir} (merged checkpoint) and {result.out_dir / 'adapter'}")
+    return 0
+
+
+def run(args: argparse.Namespace) -> int:
+    command = args.detector_command
+    handlers = {"dataset": _dataset, "train": _train, "eval": _eval, "finetune": _finetune}
+    return handlers[command](args)

@@ -1,0 +1,325 @@
+"""``Blip2Detector``: a BLIP-2 or InstructBLIP checkpoint answering the paper's yes/no questions.
+
+For each step the detector asks "Question: Is <constraint> satisfied? Answer:" about the camera
+image for every constraint at once: one vision pass for the image, one batched language-model
+pass for the questions. The probability of Yes is read from the next-token logits (Yes against
+No, summed over the tokenizer's spellings of each); nothing is generated.
+
+    doremi-bt run stack --detector blip2:/models/blip2-opt-2.7b   # a real checkpoint folder
+    doremi-bt run stack --detector vlm                            # the small model trained here
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from doremi_bt.errors import ConfigError, DetectorError
+from doremi_bt.plan import Constraint
+from doremi_bt.vlm.prompt import answer_token_ids, encode_questions, question_for
+
+BUNDLED_WEIGHTS = Path(__file__).parent / "weights"
+DTYPES = ("float32", "float16", "bfloat16")
+SUPPORTED_MODEL_TYPES = ("blip-2", "instructblip")
+REQUIRED_FILES = ("config.json", "preprocessor_config.json")
+BUNDLED_CONFIRM = 1  # --detector vlm: every frame counts (confirm=2 masked a real drop in tests)
+
+
+@dataclass(frozen=True)
+class DetectorOptions:
+    """How to run a checkpoint: device ("cpu", "cuda", "cuda:1"), dtype, and the Yes threshold."""
+
+    device: str = "cpu"
+    dtype: str = "float32"
+    threshold: float = 0.5
+    threads: int | None = None  # torch intra-op threads on CPU; None leaves torch's setting
+    confirm: int = 1  # consecutive agreeing queries before a verdict changes (1: every frame counts)
+
+    def __post_init__(self) -> None:
+        if self.dtype not in DTYPES:
+            raise ConfigError(f"dtype={self.dtype!r}; accepted: {list(DTYPES)}")
+        if not (self.device == "cpu" or self.device.startswith("cuda")):
+            raise ConfigError(f"device={self.device!r}; accepted: 'cpu', 'cuda' or 'cuda:N'")
+        if not 0.0 < self.threshold < 1.0:
+            raise ConfigError(f"threshold={self.threshold!r}; accepted: a probability in (0, 1)")
+        if self.threads is not None and self.threads < 1:
+            raise ConfigError(f"threads={self.threads!r}; accepted: an integer >= 1")
+        if not isinstance(self.confirm, int) or self.confirm < 1:
+            raise ConfigError(f"confirm={self.confirm!r}; accepted: an integer >= 1")
+
+    @classmethod
+    def parse(cls, text: str) -> DetectorOptions:
+        """``"device=cuda,dtype=float16,threshold=0.6"`` (any subset)."""
+        values: dict[str, Any] = {}
+        for part in filter(None, (p.strip() for p in text.split(","))):
+            key, sep, value = part.partition("=")
+            key = key.strip()
+            if not sep or key not in ("device", "dtype", "threshold", "threads", "confirm"):
+                raise ConfigError(
+                    f"detector option {part!r}; accepted: device=cpu|cuda[:N], dtype={'|'.join(DTYPES)}, "
+                    "threshold=P, threads=N, confirm=N"
+                )
+            try:
+                text_valued = key in ("device", "dtype")
+                values[key] = value if text_valued else float(value) if key == "threshold" else int(value)
+            except ValueError:
+                raise ConfigError(f"detector option {part!r} is not a number") from None
+        return cls(**values)
+
+
+def check_model_folder(folder: str | Path) -> Path:
+    """The folder, if it looks like a BLIP-2/InstructBLIP checkpoint; else a clear error."""
+    path = Path(folder).expanduser()
+    expected = (
+        "a local BLIP-2 or InstructBLIP checkpoint folder (config.json with model_type "
+        f"{' or '.join(SUPPORTED_MODEL_TYPES)}, preprocessor_config.json, tokenizer files, "
+        "*.safetensors), e.g. a downloaded Salesforce/blip2-opt-2.7b"
+    )
+    if not path.is_dir():
+        raise DetectorError(f"model folder {str(path)!r} does not exist; expected {expected}")
+    missing = [name for name in REQUIRED_FILES if not (path / name).is_file()]
+    if missing:
+        raise DetectorError(f"model folder {str(path)!r} lacks {missing}; expected {expected}")
+    try:
+        config = json.loads((path / "config.json").read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise DetectorError(
+            f"{str(path / 'config.json')!r} is not valid JSON ({error}); expected {expected}"
+        ) from None
+    model_type = config.get("model_type") if isinstance(config, dict) else None
+    if model_type not in SUPPORTED_MODEL_TYPES:
+        raise DetectorError(
+            f"{str(path / 'config.json')!r} has model_type {model_type!r}; expected {expected}"
+        )
+    return path
+
+
+def score_questions(
+    model: Any,
+    image_features: Any,
+    image_index: Any,
+    input_ids: Any,
+    attention_mask: Any,
+    yes_ids: Sequence[int],
+    no_ids: Sequence[int],
+    qformer_inputs: dict[str, Any] | None = None,
+    pixel_values: Any = None,
+) -> Any:
+    """Yes-minus-No log-odds, one per question row; row ``i`` asks about image ``image_index[i]``.
+
+    BLIP-2 shares ``image_features`` (from ``model.get_image_features``) between the questions on
+    one image; InstructBLIP conditions its Q-Former on the question, so it takes ``pixel_values``
+    (one row per question) and ``qformer_inputs`` instead.
+    """
+    import torch
+
+    kwargs: dict[str, Any] = {"input_ids": input_ids, "attention_mask": attention_mask}
+    if qformer_inputs is not None:
+        kwargs.update(qformer_inputs, pixel_values=pixel_values)
+    else:
+        per_row = type(image_features)(
+            pooler_output=image_features.pooler_output.index_select(0, image_index),
+            vision_outputs=None,
+            qformer_outputs=None,
+        )
+        kwargs.update(pixel_values=None, mm_encoder_outputs={"image": per_row})
+    encoder_decoder = bool(getattr(model.config, "is_encoder_decoder", False))
+    if encoder_decoder:
+        start = model.config.text_config.decoder_start_token_id
+        kwargs["decoder_input_ids"] = torch.full(
+            (input_ids.shape[0], 1), int(start), dtype=torch.long, device=input_ids.device
+        )
+    logits = model(**kwargs).logits
+    last = (logits[:, 0] if encoder_decoder else logits[:, -1]).float()
+    yes = torch.logsumexp(last[:, list(yes_ids)], dim=-1)
+    no = torch.logsumexp(last[:, list(no_ids)], dim=-1)
+    return yes - no
+
+
+class Blip2Detector:
+    """Scores each constraint Yes vs No with a local BLIP-2/InstructBLIP checkpoint."""
+
+    def __init__(self, folder: str | Path, options: DetectorOptions | None = None) -> None:
+        import torch
+        from transformers import AutoImageProcessor, AutoTokenizer
+
+        self.folder = check_model_folder(folder)
+        self.options = options or DetectorOptions()
+        if self.options.device.startswith("cuda") and not torch.cuda.is_available():
+            raise DetectorError(
+                f"device={self.options.device!r} but torch sees no CUDA device; use device=cpu"
+            )
+        if self.options.threads is not None:
+            torch.set_num_threads(self.options.threads)
+        self.dtype = getattr(torch, self.options.dtype)
+        model_type = json.loads((self.folder / "config.json").read_text(encoding="utf-8"))["model_type"]
+        self.instruct = model_type == "instructblip"
+        try:
+            from transformers import Blip2ForConditionalGeneration, InstructBlipForConditionalGeneration
+
+            model_class: Any = (
+                InstructBlipForConditionalGeneration if self.instruct else Blip2ForConditionalGeneration
+            )
+            self.model: Any = model_class.from_pretrained(
+                self.folder, local_files_only=True, dtype=self.dtype
+            )
+            self.tokenizer = AutoTokenizer.from_pretrained(self.folder, local_files_only=True)
+            self.image_processor = AutoImageProcessor.from_pretrained(self.folder, local_files_only=True)
+            self.qformer_tokenizer = (
+                AutoTokenizer.from_pretrained(
+                    self.folder, subfolder="qformer_tokenizer", local_files_only=True
+                )
+                if self.instruct
+                else None
+            )
+        except (OSError, ValueError, TypeError, KeyError, RuntimeError) as error:
+            raise DetectorError(
+                f"cannot load the checkpoint in {str(self.folder)!r}: {error}; expected a complete local "
+                "BLIP-2/InstructBLIP folder (config, weights, tokenizer, preprocessor)"
+            ) from None
+        self.model.to(self.options.device).eval()
+        config = self.model.config
+        if config.image_token_index is None:
+            raise DetectorError(
+                f"{str(self.folder)!r}: config has no image_token_index; accepted: checkpoints whose "
+                "config and tokenizer carry the image token (transformers >= 4.46 layout)"
+            )
+        self.image_token_id = int(config.image_token_index)
+        self.num_query_tokens = int(config.num_query_tokens)
+        pad = self.tokenizer.pad_token_id
+        self.pad_token_id = int(pad if pad is not None else self.tokenizer.eos_token_id)
+        self.yes_ids, self.no_ids = answer_token_ids(self.tokenizer)
+
+    def pixel_values(self, images: Sequence[np.ndarray]) -> Any:
+        for image in images:
+            if not (isinstance(image, np.ndarray) and image.ndim == 3 and image.shape[2] == 3):
+                shape = getattr(image, "shape", None)
+                raise DetectorError(f"camera image has shape {shape}; expected (H, W, 3) uint8 RGB")
+        values = self.image_processor(images=list(images), return_tensors="pt")["pixel_values"]
+        return values.to(self.options.device, self.dtype)
+
+    def probabilities(self, image: np.ndarray, questions: Sequence[str]) -> list[float]:
+        """P(Yes) for each question about one image, in one batched pass."""
+        import torch
+
+        if not questions:
+            return []
+        pixels = self.pixel_values([image])
+        input_ids, attention = encode_questions(
+            self.tokenizer, questions, self.num_query_tokens, self.image_token_id, self.pad_token_id
+        )
+        device = self.options.device
+        ids = torch.tensor(input_ids, device=device)
+        mask = torch.tensor(attention, device=device)
+        with torch.inference_mode():
+            if self.instruct:
+                assert self.qformer_tokenizer is not None
+                qformer = self.qformer_tokenizer(list(questions), padding=True, return_tensors="pt")
+                qformer_inputs = {
+                    "qformer_input_ids": qformer["input_ids"].to(device),
+                    "qformer_attention_mask": qformer["attention_mask"].to(device),
+                }
+                rows = pixels.expand(len(questions), -1, -1, -1)
+                log_odds = score_questions(
+                    self.model, None, None, ids, mask, self.yes_ids, self.no_ids, qformer_inputs, rows
+                )
+            else:
+                features = self.model.get_image_features(pixel_values=pixels, return_dict=True)
+                index = torch.zeros(len(questions), dtype=torch.long, device=device)
+                log_odds = score_questions(self.model, features, index, ids, mask, self.yes_ids, self.no_ids)
+        return [float(p) for p in torch.sigmoid(log_odds).cpu()]
+
+    def detect(self, observation: Any, constraints: Sequence[Constraint]) -> list[float]:
+        image = getattr(observation, "rgb", observation)
+        if not isinstance(image, np.ndarray):
+            raise DetectorError(
+                f"{type(self).__name__} needs an observation with an .rgb image (or an (H, W, 3) array), "
+                f"got {type(observation).__name__}"
+            )
+        return self.probabilities(image, [question_for(c.text) for c in constraints])
+
+    def __repr__(self) -> str:
+        return (
+            f"Blip2Detector({str(self.folder)!r}, device={self.options.device!r}, "
+            f"dtype={self.options.dtype!r}, threshold={self.options.threshold})"
+        )
+
+
+class ThresholdedDetector:
+    """Turns a detector's probabilities into verdicts at its own threshold (not the default 0.5).
+
+    With ``confirm`` > 1 a constraint's verdict changes only after that many consecutive queries
+    agree on the new value (per constraint text, for one episode): single-frame errors are filtered
+    at the cost of (confirm - 1) detector periods of reaction latency.
+    """
+
+    def __init__(self, inner: Blip2Detector) -> None:
+        self.inner = inner
+        self.confirm = inner.options.confirm
+        self._state: dict[str, tuple[bool, int]] = {}  # text -> (reported verdict, opposing streak)
+
+    def detect(self, observation: Any, constraints: Sequence[Constraint]) -> list[Any]:
+        from doremi_bt.detector import Verdict
+
+        threshold = self.inner.options.threshold
+        verdicts = []
+        for constraint, p in zip(constraints, self.inner.detect(observation, constraints), strict=True):
+            raw = p >= threshold
+            reported, streak = self._state.get(constraint.text, (raw, 0))
+            streak = streak + 1 if raw != reported else 0
+            if streak >= self.confirm:
+                reported, streak = raw, 0
+            self._state[constraint.text] = (reported, streak)
+            verdicts.append(Verdict(reported, p))
+        return verdicts
+
+    def __repr__(self) -> str:
+        return repr(self.inner)
+
+
+_LOADED: dict[tuple[str, DetectorOptions], Blip2Detector] = {}
+
+
+def load_detector(folder: str | Path, options: DetectorOptions) -> Blip2Detector:
+    """A loaded checkpoint, reused across the episodes of one process (inference keeps no state)."""
+    key = (str(Path(folder).expanduser().resolve()), options)
+    if key not in _LOADED:
+        _LOADED[key] = Blip2Detector(folder, options)
+    return _LOADED[key]
+
+
+def _split_argument(argument: str) -> tuple[str, DetectorOptions]:
+    """``"DIR"`` or ``"DIR,device=cuda,dtype=float16,threshold=0.6"``."""
+    folder, _, rest = argument.partition(",")
+    return folder.strip(), DetectorOptions.parse(rest)
+
+
+def make_blip2_detector(argument: str, *, task: Any = None, world: Any = None, rng: Any = None) -> Any:
+    """``--detector blip2:DIR[,device=cuda,dtype=float16,threshold=P]``: a local checkpoint."""
+    folder, options = _split_argument(argument)
+    if not folder:
+        raise DetectorError(
+            "--detector blip2 needs a checkpoint folder: --detector blip2:DIR[,device=cuda,dtype=float16,"
+            "threshold=0.5]"
+        )
+    return ThresholdedDetector(load_detector(folder, options))
+
+
+def make_bundled_detector(argument: str, *, task: Any = None, world: Any = None, rng: Any = None) -> Any:
+    """``--detector vlm[:device=...,threshold=P]``: the small BLIP-2 trained here (doremi_bt/vlm/weights)."""
+    options = DetectorOptions.parse(argument)
+    if "threads=" not in argument:  # the bundled model is small: one thread each leaves cores for workers
+        options = replace(options, threads=1)
+    if "confirm=" not in argument:
+        options = replace(options, confirm=BUNDLED_CONFIRM)
+    if not (BUNDLED_WEIGHTS / "config.json").is_file():
+        raise DetectorError(
+            f"no bundled weights in {str(BUNDLED_WEIGHTS)!r}; train them with 'doremi-bt detector train' "
+            "or use --detector blip2:DIR"
+        )
+    return ThresholdedDetector(load_detector(BUNDLED_WEIGHTS, options))

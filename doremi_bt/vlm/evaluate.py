@@ -1,0 +1,132 @@
+"""Accuracy and the confusion matrix of a detector on a scene set, as in the paper's appendix.
+
+Positive means the constraint holds (the answer is Yes): TP = said Yes when it holds, FN = said
+No when it holds, FP = said Yes when it does not, TN = said No when it does not.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from doremi_bt.vlm.dataset import HELDOUT_ON_PAIRS, SceneSet
+
+
+@dataclass(frozen=True)
+class Confusion:
+    """Counts of one detector on one set of questions (positive = the constraint holds)."""
+
+    tp: int = 0
+    fn: int = 0
+    fp: int = 0
+    tn: int = 0
+
+    @classmethod
+    def from_predictions(cls, labels: Sequence[bool], predicted: Sequence[bool]) -> Confusion:
+        y = np.asarray(labels, dtype=bool)
+        p = np.asarray(predicted, dtype=bool)
+        return cls(int((y & p).sum()), int((y & ~p).sum()), int((~y & p).sum()), int((~y & ~p).sum()))
+
+    @property
+    def total(self) -> int:
+        return self.tp + self.fn + self.fp + self.tn
+
+    @property
+    def accuracy(self) -> float:
+        return (self.tp + self.tn) / self.total if self.total else float("nan")
+
+    def row(self) -> str:
+        counts = f"TP {self.tp}  FN {self.fn}  FP {self.fp}  TN {self.tn}"
+        return f"{counts}  accuracy {self.accuracy:.4f} (n={self.total})"
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """Overall counts and counts per question kind, hard negatives and held-out colour pairs."""
+
+    overall: Confusion
+    by_group: dict[str, Confusion] = field(default_factory=dict)
+
+    def summary(self) -> str:
+        return self.overall.row()
+
+    def table(self) -> str:
+        width = max([len(k) for k in self.by_group] + [7])
+        lines = [f"{'all':<{width}}  {self.overall.row()}"]
+        lines += [f"{name:<{width}}  {counts.row()}" for name, counts in self.by_group.items()]
+        return "\n".join(lines)
+
+    def to_dict(self) -> dict[str, Any]:
+        def counts(c: Confusion) -> dict[str, Any]:
+            return {"tp": c.tp, "fn": c.fn, "fp": c.fp, "tn": c.tn, "accuracy": c.accuracy}
+
+        return {"overall": counts(self.overall), **{k: counts(v) for k, v in self.by_group.items()}}
+
+
+def _heldout_pair(text: str) -> bool:
+    lowered = text.lower()
+    return any(f"the {a} block is on the {b} block" in lowered for a, b in HELDOUT_ON_PAIRS)
+
+
+def summarise(scenes: SceneSet, probabilities: Sequence[float], threshold: float = 0.5) -> Evaluation:
+    labels = [q.label for q in scenes.questions]
+    predicted = [p >= threshold for p in probabilities]
+    groups: dict[str, list[int]] = {}
+    for i, question in enumerate(scenes.questions):
+        groups.setdefault(f"kind={question.kind}", []).append(i)
+        if question.hard:
+            groups.setdefault("hard negatives", []).append(i)
+        if _heldout_pair(question.text):
+            groups.setdefault("held-out colour pairs", []).append(i)
+    by_group = {
+        name: Confusion.from_predictions([labels[i] for i in rows], [predicted[i] for i in rows])
+        for name, rows in sorted(groups.items())
+    }
+    return Evaluation(Confusion.from_predictions(labels, predicted), by_group)
+
+
+def model_probabilities(
+    model: Any, tokenizer: Any, image_processor: Any, scenes: SceneSet, chunk_images: int = 64
+) -> list[float]:
+    """P(Yes) for every question of the set, a chunk of images at a time (BLIP-2 scoring path)."""
+    import torch
+
+    from doremi_bt.vlm.detector import score_questions
+    from doremi_bt.vlm.prompt import answer_token_ids, encode_questions, question_for
+    from doremi_bt.vlm.train import pixels_from_uint8
+
+    yes_no = answer_token_ids(tokenizer)
+    config = model.config
+    by_scene: dict[int, list[int]] = {}
+    for row, question in enumerate(scenes.questions):
+        by_scene.setdefault(question.scene, []).append(row)
+    out = np.zeros(len(scenes.questions))
+    model.eval()
+    scene_ids = sorted(by_scene)
+    with torch.inference_mode():
+        for start in range(0, len(scene_ids), chunk_images):
+            chosen = scene_ids[start : start + chunk_images]
+            rows = [r for s in chosen for r in by_scene[s]]
+            index = torch.tensor([i for i, s in enumerate(chosen) for _ in by_scene[s]])
+            ids, mask = encode_questions(
+                tokenizer,
+                [question_for(scenes.questions[r].text) for r in rows],
+                config.num_query_tokens,
+                config.image_token_index,
+                tokenizer.pad_token_id,
+            )
+            features = model.get_image_features(
+                pixel_values=pixels_from_uint8(scenes.images[chosen], image_processor), return_dict=True
+            )
+            log_odds = score_questions(model, features, index, torch.tensor(ids), torch.tensor(mask), *yes_no)
+            out[rows] = torch.sigmoid(log_odds).numpy()
+    return out.tolist()
+
+
+def evaluate_model(
+    model: Any, tokenizer: Any, image_processor: Any, scenes: SceneSet, threshold: float = 0.5
+) -> Evaluation:
+    return summarise(scenes, model_probabilities(model, tokenizer, image_processor, scenes), threshold)

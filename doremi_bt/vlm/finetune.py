@@ -1,0 +1,140 @@
+"""LoRA fine-tuning of a trained detector on a small new scene set, with ``peft``.
+
+As the paper did, a small set (128 image-question pairs by default) adapts the detector to new
+scenes; low-rank adapters go on the attention projections of the Q-Former and the language model
+(the vision tower stays as trained). The adapters are saved, and also merged into a full
+checkpoint folder that ``Blip2Detector`` loads like any other.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from doremi_bt.errors import ConfigError
+from doremi_bt.vlm.dataset import SceneSet
+from doremi_bt.vlm.evaluate import Evaluation, evaluate_model
+
+LORA_TARGETS = r".*(qformer\..*\.(query|value)|language_model\..*\.(q_proj|v_proj))$"
+
+
+@dataclass(frozen=True)
+class FinetuneConfig:
+    model_dir: str
+    adapt_set: str
+    eval_set: str
+    out_dir: str
+    pairs: int = 128  # image-question pairs taken from the adapt set
+    steps: int = 150
+    rank: int = 8
+    alpha: int = 16
+    lr: float = 2e-3
+    batch_images: int = 8
+    seed: int = 0
+    threads: int = 1
+
+    def __post_init__(self) -> None:
+        if self.pairs < 2:
+            raise ConfigError(f"pairs={self.pairs!r}; accepted: an integer >= 2")
+        if self.rank < 1 or self.steps < 1:
+            raise ConfigError(f"rank={self.rank!r}, steps={self.steps!r}; accepted: integers >= 1")
+
+
+@dataclass(frozen=True)
+class FinetuneResult:
+    before: Evaluation
+    after: Evaluation
+    out_dir: Path
+    trainable_parameters: int
+
+
+def subset(scenes: SceneSet, pairs: int, rng: np.random.Generator) -> SceneSet:
+    """``pairs`` questions (half yes, half no where possible) and only the scenes they ask about."""
+    yes = [i for i, q in enumerate(scenes.questions) if q.label]
+    no = [i for i, q in enumerate(scenes.questions) if not q.label]
+    take = rng.permutation(yes)[: pairs // 2].tolist() + rng.permutation(no)[: pairs - pairs // 2].tolist()
+    chosen = sorted(take)
+    scene_ids = sorted({scenes.questions[i].scene for i in chosen})
+    remap = {s: k for k, s in enumerate(scene_ids)}
+    from dataclasses import replace
+
+    questions = [replace(scenes.questions[i], scene=remap[scenes.questions[i].scene]) for i in chosen]
+    return SceneSet(
+        scenes.images[scene_ids],
+        scenes.masks[scene_ids],
+        scenes.supports[scene_ids],
+        questions,
+        scenes.config,
+    )
+
+
+def _seed_lora(model: Any, generator: Any) -> None:
+    """peft draws lora_A from torch's global generator; redraw it from ours (lora_B stays zero)."""
+    import math
+
+    import torch
+
+    with torch.no_grad():
+        for name, parameter in model.named_parameters():
+            if "lora_A" in name:
+                bound = 1.0 / math.sqrt(parameter.shape[1])
+                parameter.copy_((torch.rand(parameter.shape, generator=generator) * 2 - 1) * bound)
+
+
+def finetune(config: FinetuneConfig, echo: Any = print) -> FinetuneResult:
+    import torch
+    from peft import LoraConfig, get_peft_model
+    from transformers import AutoImageProcessor, AutoTokenizer, Blip2ForConditionalGeneration
+
+    from doremi_bt.vlm.detector import check_model_folder
+    from doremi_bt.vlm.prompt import answer_token_ids
+    from doremi_bt.vlm.train import QuestionBank, train_joint
+
+    torch.set_num_threads(config.threads)
+    folder = check_model_folder(config.model_dir)
+    model = Blip2ForConditionalGeneration.from_pretrained(folder, local_files_only=True)
+    tokenizer = AutoTokenizer.from_pretrained(folder, local_files_only=True)
+    processor = AutoImageProcessor.from_pretrained(folder, local_files_only=True)
+    rng = np.random.default_rng([config.seed, 7])
+    adapt = subset(SceneSet.load(config.adapt_set), config.pairs, rng)
+    evaluation_set = SceneSet.load(config.eval_set)
+    before = evaluate_model(model, tokenizer, processor, evaluation_set)
+    echo(f"before: {before.summary()}")
+
+    lora = LoraConfig(
+        r=config.rank, lora_alpha=config.alpha, lora_dropout=0.0, target_modules=LORA_TARGETS, bias="none"
+    )
+    peft_model = get_peft_model(model, lora)
+    _seed_lora(peft_model, torch.Generator().manual_seed(config.seed))
+    trainable = sum(p.numel() for p in peft_model.parameters() if p.requires_grad)
+    echo(f"LoRA rank {config.rank}: {trainable:,} trainable parameters, {len(adapt.questions)} pairs")
+    bank = QuestionBank(adapt, tokenizer, model.config)
+    train_joint(
+        peft_model,
+        processor,
+        bank,
+        adapt,
+        config.steps,
+        config.lr,
+        config.batch_images,
+        rng,
+        echo,
+        answer_token_ids(tokenizer),
+        label="lora",
+        log_every=max(1, config.steps // 5),
+    )
+    out = Path(config.out_dir)
+    peft_model.save_pretrained(str(out / "adapter"))
+    merged: Any = peft_model.merge_and_unload()  # type: ignore[operator]
+    merged.save_pretrained(out, safe_serialization=True)
+    tokenizer.save_pretrained(out)
+    processor.save_pretrained(out)
+    after = evaluate_model(merged, tokenizer, processor, evaluation_set)
+    echo(f"after:  {after.summary()}")
+    summary = {"config": asdict(config), "before": before.to_dict(), "after": after.to_dict()}
+    (out / "finetune.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    return FinetuneResult(before, after, out, trainable)

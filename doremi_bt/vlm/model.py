@@ -1,0 +1,165 @@
+"""A small BLIP-2 (ViT vision tower, Q-Former, OPT language model) built here, from scratch.
+
+It is an ordinary ``Blip2ForConditionalGeneration`` with its own word-level tokenizer and a
+``BlipImageProcessor``; ``save_small_blip2`` writes the same folder layout as a hub checkpoint,
+so the detector loads it with the code path a real ``blip2-opt-2.7b`` takes.
+
+Two defaults of transformers break training from scratch and are overridden: the vision tower's
+``initializer_range`` (1e-10: every image would give the same features) and ``query_tokens``
+(initialised to zeros). All weights are drawn from a seeded ``torch.Generator``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from doremi_bt.errors import ConfigError
+from doremi_bt.vlm.dataset import COLORS
+
+SPECIAL_TOKENS = ("<pad>", "<unk>", "<s>", "</s>", "<image>")
+QUESTION_WORDS = (
+    "question is satisfied answer : ? yes no the a an robot holding block on in of top fixture table not"
+)
+# Mean/std of the rendered scenes' pixels (0..1), rounded: the table dominates.
+IMAGE_MEAN = (0.62, 0.56, 0.50)
+IMAGE_STD = (0.30, 0.30, 0.32)
+
+
+@dataclass(frozen=True)
+class SmallBlip2Spec:
+    """Sizes of the small BLIP-2; defaults give ~1.4 M parameters (5.6 MB in float32)."""
+
+    image_size_px: int = 64
+    patch_size_px: int = 8
+    vision_hidden: int = 128
+    vision_layers: int = 4
+    qformer_hidden: int = 128
+    qformer_layers: int = 2
+    num_query_tokens: int = 8
+    text_hidden: int = 128
+    text_layers: int = 2
+    heads: int = 4
+    mlp_ratio: int = 2
+
+    def __post_init__(self) -> None:
+        if self.image_size_px % self.patch_size_px:
+            raise ConfigError(
+                f"image_size_px={self.image_size_px} must be a multiple of patch_size_px={self.patch_size_px}"
+            )
+        for name in ("vision_hidden", "qformer_hidden", "text_hidden"):
+            if getattr(self, name) % self.heads:
+                raise ConfigError(f"{name}={getattr(self, name)} must be a multiple of heads={self.heads}")
+
+
+def build_tokenizer() -> Any:
+    """A lower-casing word-level tokenizer over the constraint vocabulary, OPT-style (<s> first)."""
+    from tokenizers import Tokenizer, models, normalizers, pre_tokenizers, processors
+    from transformers import PreTrainedTokenizerFast
+
+    words = [*SPECIAL_TOKENS, *QUESTION_WORDS.split(), *COLORS]
+    vocab = {word: index for index, word in enumerate(dict.fromkeys(words))}
+    core = Tokenizer(models.WordLevel(vocab=vocab, unk_token="<unk>"))
+    core.normalizer = normalizers.Lowercase()
+    core.pre_tokenizer = pre_tokenizers.Sequence([pre_tokenizers.Whitespace(), pre_tokenizers.Punctuation()])
+    core.post_processor = processors.TemplateProcessing(
+        single="<s> $A", pair="<s> $A $B", special_tokens=[("<s>", vocab["<s>"])]
+    )
+    return PreTrainedTokenizerFast(  # type: ignore[no-untyped-call]
+        tokenizer_object=core,
+        pad_token="<pad>",
+        unk_token="<unk>",
+        bos_token="<s>",
+        eos_token="</s>",
+        extra_special_tokens={"image_token": "<image>"},
+        padding_side="left",
+    )
+
+
+def build_image_processor(spec: SmallBlip2Spec) -> Any:
+    from transformers import BlipImageProcessor
+
+    return BlipImageProcessor(
+        size={"height": spec.image_size_px, "width": spec.image_size_px},
+        image_mean=list(IMAGE_MEAN),
+        image_std=list(IMAGE_STD),
+        do_convert_rgb=True,
+    )
+
+
+def build_small_blip2(spec: SmallBlip2Spec, seed: int) -> tuple[Any, Any, Any]:
+    """A freshly initialised ``(model, tokenizer, image_processor)``."""
+    import torch
+    from transformers import Blip2Config, Blip2ForConditionalGeneration, OPTConfig
+
+    tokenizer = build_tokenizer()
+    vision = {
+        "hidden_size": spec.vision_hidden,
+        "intermediate_size": spec.vision_hidden * spec.mlp_ratio,
+        "num_hidden_layers": spec.vision_layers,
+        "num_attention_heads": spec.heads,
+        "image_size": spec.image_size_px,
+        "patch_size": spec.patch_size_px,
+        "initializer_range": 0.02,
+    }
+    qformer = {
+        "vocab_size": 8,  # the Q-Former's text embeddings are unused by Blip2ForConditionalGeneration
+        "hidden_size": spec.qformer_hidden,
+        "num_hidden_layers": spec.qformer_layers,
+        "num_attention_heads": spec.heads,
+        "intermediate_size": spec.qformer_hidden * spec.mlp_ratio,
+        "hidden_dropout_prob": 0.0,  # dropout would draw from torch's global generator
+        "attention_probs_dropout_prob": 0.0,
+        "max_position_embeddings": 32,
+        "cross_attention_frequency": 1,
+        "pad_token_id": 0,
+    }
+    text = OPTConfig(
+        vocab_size=len(tokenizer),
+        hidden_size=spec.text_hidden,
+        num_hidden_layers=spec.text_layers,
+        ffn_dim=spec.text_hidden * spec.mlp_ratio,
+        num_attention_heads=spec.heads,
+        max_position_embeddings=64,
+        word_embed_proj_dim=spec.text_hidden,
+        dropout=0.0,
+        attention_dropout=0.0,
+        pad_token_id=tokenizer.pad_token_id,
+        bos_token_id=tokenizer.bos_token_id,
+        eos_token_id=tokenizer.eos_token_id,
+    )
+    config = Blip2Config(
+        vision_config=vision,
+        qformer_config=qformer,
+        text_config=text.to_dict(),
+        num_query_tokens=spec.num_query_tokens,
+        image_token_index=tokenizer.convert_tokens_to_ids("<image>"),
+    )
+    model = Blip2ForConditionalGeneration(config)
+    reinitialise(model, torch.Generator().manual_seed(seed))
+    return model, tokenizer, build_image_processor(spec)
+
+
+def reinitialise(model: Any, generator: Any) -> None:
+    """Draw every weight from ``generator``: N(0, 0.02) matrices and embeddings, unit norms, zero biases."""
+    import torch
+
+    with torch.no_grad():
+        for name, parameter in model.named_parameters():
+            if name.endswith("bias"):
+                parameter.zero_()
+            elif "norm" in name.lower() and parameter.dim() == 1:
+                parameter.fill_(1.0)
+            else:
+                parameter.copy_(torch.randn(parameter.shape, generator=generator) * 0.02)
+
+
+def save_small_blip2(model: Any, tokenizer: Any, image_processor: Any, folder: str | Path) -> Path:
+    """Write model (safetensors), tokenizer and image processor as a hub checkpoint folder."""
+    out = Path(folder)
+    out.mkdir(parents=True, exist_ok=True)
+    model.save_pretrained(out, safe_serialization=True)
+    tokenizer.save_pretrained(out)
+    image_processor.save_pretrained(out)
+    return out

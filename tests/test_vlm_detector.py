@@ -1,0 +1,277 @@
+"""The BLIP-2 detector on tiny models saved to a temporary folder: loading, batching, yes/no scoring,
+bad folders, and a few training steps through the real pipeline."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+
+torch = pytest.importorskip("torch")
+
+from doremi_bt.detector import Verdict, to_verdicts  # noqa: E402
+from doremi_bt.errors import ConfigError, DetectorError  # noqa: E402
+from doremi_bt.plan import Constraint  # noqa: E402
+from doremi_bt.vlm.dataset import HELDOUT_ON_PAIRS, DatasetConfig, SceneSet, generate_scenes  # noqa: E402
+from doremi_bt.vlm.detector import (  # noqa: E402
+    BUNDLED_WEIGHTS,
+    Blip2Detector,
+    DetectorOptions,
+    make_blip2_detector,
+)
+from doremi_bt.vlm.evaluate import Confusion, summarise  # noqa: E402
+from doremi_bt.vlm.model import SmallBlip2Spec, build_small_blip2, save_small_blip2  # noqa: E402
+from doremi_bt.vlm.prompt import answer_token_ids, encode_questions, question_for  # noqa: E402
+
+TINY = SmallBlip2Spec(
+    image_size_px=32,
+    patch_size_px=16,
+    vision_hidden=32,
+    vision_layers=1,
+    qformer_hidden=32,
+    qformer_layers=1,
+    num_query_tokens=4,
+    text_hidden=32,
+    text_layers=1,
+    heads=2,
+)
+CONSTRAINTS = (
+    Constraint("The robot is holding red block"),
+    Constraint("the red block is on the brown block"),
+    Constraint("the green block is in the fixture"),
+)
+
+
+@pytest.fixture(scope="module")
+def tiny_folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    model, tokenizer, processor = build_small_blip2(TINY, seed=3)
+    return save_small_blip2(model, tokenizer, processor, tmp_path_factory.mktemp("tiny-blip2"))
+
+
+def _image(seed: int, size: int = 32) -> np.ndarray:
+    return np.random.default_rng(seed).integers(0, 256, size=(size, size, 3), dtype=np.uint8)
+
+
+def test_question_is_the_papers_form() -> None:
+    assert question_for("The robot is holding red block") == (
+        "Question: Is the robot is holding red block satisfied? Answer:"
+    )
+
+
+def test_every_row_holds_exactly_the_query_tokens_and_is_left_padded(tiny_folder: Path) -> None:
+    detector = Blip2Detector(tiny_folder)
+    texts = [question_for(c.text) for c in CONSTRAINTS]
+    ids, mask = encode_questions(detector.tokenizer, texts, 4, detector.image_token_id, detector.pad_token_id)
+    for row, row_mask in zip(ids, mask, strict=True):
+        assert row.count(detector.image_token_id) == 4
+        first = row_mask.index(1)
+        assert row[first : first + 4] == [detector.image_token_id] * 4
+        assert row_mask[-1] == 1  # the next-token logits sit in the last position of every row
+    assert len({len(row) for row in ids}) == 1
+
+
+def test_loads_from_folder_and_scores_all_constraints_in_one_pass(tiny_folder: Path) -> None:
+    detector = Blip2Detector(tiny_folder)
+    calls = {"vision": 0, "language": 0}
+    detector.model.vision_model.register_forward_hook(
+        lambda *_: calls.__setitem__("vision", calls["vision"] + 1)
+    )
+    detector.model.language_model.register_forward_hook(
+        lambda *_: calls.__setitem__("language", calls["language"] + 1)
+    )
+    answers = detector.detect(_image(0), CONSTRAINTS)
+    assert calls == {"vision": 1, "language": 1}
+    assert len(answers) == 3 and all(0.0 < p < 1.0 for p in answers)
+    assert len(to_verdicts(answers, CONSTRAINTS)) == 3
+
+
+def test_batched_answers_equal_one_at_a_time_and_the_plain_forward(tiny_folder: Path) -> None:
+    detector = Blip2Detector(tiny_folder)
+    image = _image(1)
+    batched = detector.detect(image, CONSTRAINTS)
+    single = [detector.detect(image, [c])[0] for c in CONSTRAINTS]
+    np.testing.assert_allclose(batched, single, atol=1e-5)
+    # The library's own forward with pixel_values, one question at a time, gives the same Yes/No odds.
+    yes, no = answer_token_ids(detector.tokenizer)
+    for constraint, expected in zip(CONSTRAINTS, batched, strict=True):
+        ids, mask = encode_questions(
+            detector.tokenizer, [question_for(constraint.text)], 4, detector.image_token_id, 0
+        )
+        with torch.no_grad():
+            logits = detector.model(
+                pixel_values=detector.pixel_values([image]),
+                input_ids=torch.tensor(ids),
+                attention_mask=torch.tensor(mask),
+            ).logits[0, -1]
+        log_odds = torch.logsumexp(logits[yes], 0) - torch.logsumexp(logits[no], 0)
+        assert float(torch.sigmoid(log_odds)) == pytest.approx(expected, abs=1e-5)
+
+
+def test_probability_follows_the_yes_and_no_logits(tiny_folder: Path) -> None:
+    detector = Blip2Detector(tiny_folder)
+    yes, no = answer_token_ids(detector.tokenizer)
+    head = detector.model.language_model.lm_head
+
+    def push(column: int):
+        def hook(_module, _inputs, output):
+            output = output.clone()
+            output[..., column] += 20.0
+            return output
+
+        return head.register_forward_hook(hook)
+
+    handle = push(yes[0])
+    assert min(detector.detect(_image(2), CONSTRAINTS)) > 0.99
+    handle.remove()
+    handle = push(no[0])
+    assert max(detector.detect(_image(2), CONSTRAINTS)) < 0.01
+    handle.remove()
+
+
+def test_threshold_turns_probabilities_into_verdicts(tiny_folder: Path) -> None:
+    detector = make_blip2_detector(f"{tiny_folder},threshold=0.01,dtype=float32")
+    verdicts = detector.detect(_image(3), CONSTRAINTS)
+    assert all(isinstance(v, Verdict) and v.satisfied and v.probability is not None for v in verdicts)
+    strict = make_blip2_detector(f"{tiny_folder},threshold=0.99")
+    assert not any(v.satisfied for v in strict.detect(_image(3), CONSTRAINTS))
+
+
+def test_bad_options_name_what_is_accepted() -> None:
+    with pytest.raises(ConfigError, match="accepted"):
+        DetectorOptions.parse("colour=red")
+    with pytest.raises(ConfigError, match="float16"):
+        DetectorOptions(dtype="int8")
+    with pytest.raises(DetectorError, match="needs a checkpoint folder"):
+        make_blip2_detector("")
+
+
+def test_missing_model_folder_is_a_clear_error(tmp_path: Path) -> None:
+    with pytest.raises(DetectorError, match=r"does not exist.*BLIP-2"):
+        Blip2Detector(tmp_path / "no-such-model")
+    with pytest.raises(DetectorError, match="lacks"):
+        Blip2Detector(tmp_path)
+
+
+def test_corrupted_config_is_a_clear_error(tiny_folder: Path, tmp_path: Path) -> None:
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    for item in tiny_folder.iterdir():
+        (broken / item.name).write_bytes(item.read_bytes())
+    (broken / "config.json").write_text('{"model_type": "blip-2", "vision_config": ', encoding="utf-8")
+    with pytest.raises(DetectorError, match="not valid JSON"):
+        Blip2Detector(broken)
+    (broken / "config.json").write_text(json.dumps({"model_type": "bert"}), encoding="utf-8")
+    with pytest.raises(DetectorError, match="model_type 'bert'"):
+        Blip2Detector(broken)
+    config = json.loads((tiny_folder / "config.json").read_text(encoding="utf-8"))
+    config["vision_config"]["hidden_size"] = 48  # the weights no longer fit the config
+    (broken / "config.json").write_text(json.dumps(config), encoding="utf-8")
+    with pytest.raises(DetectorError, match="cannot load"):
+        Blip2Detector(broken)
+
+
+def test_confusion_counts_positive_as_the_constraint_holding() -> None:
+    counts = Confusion.from_predictions([True, True, False, False, True], [True, False, True, False, True])
+    assert (counts.tp, counts.fn, counts.fp, counts.tn) == (2, 1, 1, 1)
+    assert counts.accuracy == pytest.approx(0.6)
+
+
+@pytest.fixture(scope="module")
+def tiny_scenes(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    folder = tmp_path_factory.mktemp("scenes")
+    train = generate_scenes(DatasetConfig(scenes=12, image_size_px=32, seed=0, split="train"))
+    heldout = generate_scenes(DatasetConfig(scenes=6, image_size_px=32, seed=0, split="heldout"))
+    return train.save(folder / "train.npz"), heldout.save(folder / "heldout.npz")
+
+
+def test_scene_sets_are_balanced_labelled_and_keep_heldout_pairs_out_of_training(
+    tiny_scenes: tuple[Path, Path],
+) -> None:
+    train = SceneSet.load(tiny_scenes[0])
+    assert train.images.shape == (12, 32, 32, 3) and train.images.std() > 10
+    labels = [q.label for q in train.questions]
+    assert abs(sum(labels) - (len(labels) - sum(labels))) <= 12  # at most one unmatched per scene
+    assert any(q.hard for q in train.questions)
+    for question in train.questions:
+        for top, bottom in HELDOUT_ON_PAIRS:
+            assert f"the {top} block is on the {bottom} block" not in question.text.lower()
+    again = generate_scenes(DatasetConfig(scenes=12, image_size_px=32, seed=0, split="train"))
+    np.testing.assert_array_equal(again.images, train.images)
+    assert [q.text for q in again.questions] == [q.text for q in train.questions]
+
+
+def test_scene_set_load_rejects_a_missing_file(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="detector dataset"):
+        SceneSet.load(tmp_path / "none.npz")
+
+
+def test_a_few_training_steps_write_a_loadable_detector(
+    tiny_scenes: tuple[Path, Path], tmp_path: Path
+) -> None:
+    from doremi_bt.vlm.train import TrainConfig, tiny_config, train
+
+    config = tiny_config(
+        TrainConfig(
+            train_set=str(tiny_scenes[0]), heldout_set=str(tiny_scenes[1]), out_dir=str(tmp_path / "m")
+        )
+    )
+    before, _, _ = build_small_blip2(TINY, seed=config.seed)
+    folder = train(config, spec=TINY, echo=None)
+    log = (folder / "train.log").read_text(encoding="utf-8")
+    assert "vision step 3/3" in log and "language step 3/3" in log and "joint step 2/2" in log
+    detector = Blip2Detector(folder)
+    changed = [
+        name
+        for name, value in detector.model.state_dict().items()
+        if not torch.equal(value, before.state_dict()[name])
+    ]
+    assert any(n.startswith("vision_model") for n in changed) and any(
+        n.startswith("qformer") for n in changed
+    )
+    summary = json.loads((folder / "training.json").read_text(encoding="utf-8"))
+    counts = summary["heldout"]["overall"]
+    assert counts["tp"] + counts["fn"] + counts["fp"] + counts["tn"] == len(
+        SceneSet.load(tiny_scenes[1]).questions
+    )
+    heldout = SceneSet.load(tiny_scenes[1])
+    scene = heldout.images[0]
+    assert len(detector.detect(scene, CONSTRAINTS)) == 3
+    assert summarise(heldout, [1.0] * len(heldout.questions)).overall.fn == 0
+
+
+@pytest.mark.skipif(not (BUNDLED_WEIGHTS / "config.json").is_file(), reason="no bundled weights")
+def test_bundled_detector_reads_a_real_camera_frame() -> None:
+    from doremi_bt.vlm.detector import make_bundled_detector
+    from robots.arm_world import ArmWorld, ArmWorldConfig
+
+    detector = make_bundled_detector("")
+    with ArmWorld(ArmWorldConfig(block_colors=("brown", "red", "green"))) as world:
+        world.reset(np.random.default_rng(0))
+        verdicts = detector.detect(
+            world.observe(), (*CONSTRAINTS[:2], Constraint("The red block is on the table"))
+        )
+    # after reset every block rests on the table and nothing is held
+    assert [v.satisfied for v in verdicts] == [False, False, True]
+
+
+def test_confirm_changes_a_verdict_only_after_agreeing_frames() -> None:
+    from doremi_bt.vlm.detector import ThresholdedDetector
+
+    class Scripted:
+        options = DetectorOptions(confirm=2)
+
+        def __init__(self) -> None:
+            self.answers = iter([0.9, 0.1, 0.9, 0.1, 0.1, 0.1])
+
+        def detect(self, observation: object, constraints: object) -> list[float]:
+            return [next(self.answers)]
+
+    detector = ThresholdedDetector(Scripted())  # type: ignore[arg-type]
+    seen = [detector.detect(None, CONSTRAINTS[:1])[0].satisfied for _ in range(6)]
+    assert seen == [True, True, True, True, False, False]
+    assert DetectorOptions.parse("confirm=3,threads=1") == DetectorOptions(confirm=3, threads=1)
