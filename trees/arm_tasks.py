@@ -95,6 +95,8 @@ class ArmStack(_ArmTask):
         knock_kind: str = "topple",
         drop_at_s: float | None = None,
     ) -> None:
+        if order is None and not (isinstance(blocks, int) and 2 <= blocks <= 4):
+            raise ConfigError(f"blocks={blocks!r}: a stack takes 2 to 4 blocks")
         colors = tuple(c.strip() for c in order.split(",")) if order else tuple(BLOCK_COLORS)[:blocks]
         if not 2 <= len(colors) <= 4:
             raise ConfigError(f"a stack takes 2 to 4 blocks, got {len(colors)} ({', '.join(colors)})")
