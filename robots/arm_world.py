@@ -14,7 +14,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from types import TracebackType
 
 import numpy as np
 import pybullet as p
@@ -23,6 +22,7 @@ import pybullet_data  # type: ignore[import-untyped]
 from doremi_bt.errors import ConfigError, UnknownNameError, WorldError
 from robots.assets import TOOL_FRAME, ur5_assets
 from robots.ik import IK_BACKENDS, IKSolver, Pose, make_ik
+from robots.pybullet_world import PybulletWorld
 
 __all__ = [
     "BLOCK_COLORS",
@@ -192,7 +192,7 @@ class ArmObservation:
         return f"ArmObservation(t={self.time_s:.3f} s, image {rendered})"
 
 
-class ArmWorld:
+class ArmWorld(PybulletWorld):
     """UR5 + suction tabletop world. Call :meth:`reset` before anything else."""
 
     def __init__(self, config: ArmWorldConfig | None = None) -> None:
@@ -223,24 +223,6 @@ class ArmWorld:
         self._qd_target = np.zeros(6)
 
     # ------------------------------------------------------------------ lifecycle
-    @property
-    def physics_client_id(self) -> int:
-        return int(self._cid)
-
-    def close(self) -> None:
-        """Disconnect from pybullet (idempotent)."""
-        if self._connected:
-            p.disconnect(physicsClientId=self._cid)
-            self._connected = False
-
-    def __enter__(self) -> ArmWorld:
-        return self
-
-    def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        self.close()
-
     def __repr__(self) -> str:
         state = f"t={self.time_s:.2f} s, holding={self._held!r}" if self._rng is not None else "not reset"
         return f"ArmWorld(blocks={list(self._block_names)}, ik={self.config.ik!r}, {state})"

@@ -22,7 +22,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from types import TracebackType
 from typing import Any
 
 import numpy as np
@@ -41,6 +40,7 @@ from robots.locomotion import (
     WalkCommand,
     load_policy,
 )
+from robots.pybullet_world import PybulletWorld
 
 __all__ = [
     "CONTROL_DT_S",
@@ -237,7 +237,7 @@ class HumanoidObservation:
         return f"HumanoidObservation(t={self.time_s:.3f} s, image {rendered})"
 
 
-class HumanoidWorld:
+class HumanoidWorld(PybulletWorld):
     """The humanoid, its places, objects and obstacles. Call :meth:`reset` before anything else."""
 
     control_dt_s = CONTROL_DT_S
@@ -274,24 +274,6 @@ class HumanoidWorld:
         self._pending = _Pending()
 
     # ------------------------------------------------------------------ lifecycle
-    @property
-    def physics_client_id(self) -> int:
-        return int(self._cid)
-
-    def close(self) -> None:
-        """Disconnect from pybullet (idempotent)."""
-        if self._connected:
-            p.disconnect(physicsClientId=self._cid)
-            self._connected = False
-
-    def __enter__(self) -> HumanoidWorld:
-        return self
-
-    def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        self.close()
-
     def __repr__(self) -> str:
         if self._rng is None:
             return f"HumanoidWorld(places={list(self._places)}, not reset)"

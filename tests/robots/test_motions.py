@@ -51,8 +51,9 @@ def test_pick_then_place_stacks_red_on_brown(ik: str) -> None:
         assert not on(world, "brown block", "red block")
         # Advances a little at a time, at roughly the paper's pace.
         assert pick_steps >= 10 and place_steps >= 10
-        assert 1.0 <= pick_steps * world.config.control_dt_s <= 1.8
-        assert 1.0 <= place_steps * world.config.control_dt_s <= 1.8
+        for steps in (pick_steps, place_steps):
+            duration_s = steps * world.config.control_dt_s
+            assert 1.0 <= duration_s <= 1.8
 
 
 def test_three_block_stack_and_topple(world: ArmWorld) -> None:
