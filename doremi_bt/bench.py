@@ -74,6 +74,7 @@ class Job:
     episode: int
     detector: str = "oracle"
     planner: str = "rule"
+    planner_model: str | None = None  # for planners serving several models (openai:URL)
 
     @property
     def key(self) -> tuple[str, ...]:
@@ -89,6 +90,7 @@ class Job:
             strategy=self.strategy,
             seed=self.episode_seed,
             planner=self.planner,
+            planner_model=self.planner_model,
             detector=self.detector,
             task_options=dict(self.setting.options),
         )
@@ -107,11 +109,12 @@ def make_jobs(
     episodes: int,
     detector: str = "oracle",
     planner: str = "rule",
+    planner_model: str | None = None,
 ) -> list[Job]:
     if seeds < 1 or episodes < 1:
         raise ConfigError(f"need at least one seed and one episode, got seeds={seeds}, episodes={episodes}")
     return [
-        Job(setting, strategy, seed, episode, detector, planner)
+        Job(setting, strategy, seed, episode, detector, planner, planner_model)
         for setting in settings
         for strategy in strategies
         for seed in range(seeds)

@@ -127,6 +127,7 @@ def _parser() -> argparse.ArgumentParser:
     bench.add_argument("--episodes", type=int, help="episodes per seed (default: the grid's, 12 for arm)")
     bench.add_argument("--detector", default="oracle")
     bench.add_argument("--planner", default="rule")
+    bench.add_argument("--model", help="model name for planners serving several (--planner openai:URL)")
     bench.add_argument("--workers", type=int, default=None, help="parallel episodes (default: CPU cores)")
     bench.add_argument("--backend", default="process", help="process | ray")
     bench.add_argument("--address", help="Ray cluster address (with --backend ray), e.g. ray://head:10001")
@@ -236,7 +237,7 @@ def _bench(args: argparse.Namespace) -> int:
     settings = list(iter_settings(grid.settings, _csv_list(args.tasks), _csv_list(args.disturbances)))
     seeds = args.seeds if args.seeds is not None else grid.seeds
     episodes = args.episodes if args.episodes is not None else grid.episodes
-    jobs = make_jobs(settings, strategies, seeds, episodes, args.detector, args.planner)
+    jobs = make_jobs(settings, strategies, seeds, episodes, args.detector, args.planner, args.model)
     out = Path(args.out or f"out/bench-{args.grid}")
     start = time.perf_counter()
     path = run_sweep(
