@@ -22,7 +22,7 @@ import pybullet_data  # type: ignore[import-untyped]
 from doremi_bt.errors import ConfigError, UnknownNameError, WorldError
 from robots.assets import TOOL_FRAME, ur5_assets
 from robots.ik import IK_BACKENDS, IKSolver, Pose, make_ik
-from robots.pybullet_world import PybulletWorld
+from robots.pybullet_world import CameraObservation, PybulletWorld
 
 __all__ = [
     "BLOCK_COLORS",
@@ -162,34 +162,8 @@ class _Knock:
     kind: str
 
 
-class ArmObservation:
-    """A snapshot handle: the world, the time, and the camera image rendered on first access.
-
-    The image can only be rendered while the world is still at the observed step; reading
-    :attr:`rgb` for the first time after the world stepped on raises :class:`WorldError`.
-    """
-
-    def __init__(self, world: ArmWorld) -> None:
-        self.world = world
-        self.time_s = world.time_s
-        self._step_index = world.step_index
-        self._rgb: np.ndarray | None = None
-
-    @property
-    def rgb(self) -> np.ndarray:
-        if self._rgb is None:
-            if self.world.step_index != self._step_index:
-                raise WorldError(
-                    f"observation from t={self.time_s:.3f} s is stale (world now at "
-                    f"t={self.world.time_s:.3f} s); read .rgb before stepping the world, "
-                    "or call observe() again"
-                )
-            self._rgb = self.world.render_rgb()
-        return self._rgb
-
-    def __repr__(self) -> str:
-        rendered = "rendered" if self._rgb is not None else "not rendered"
-        return f"ArmObservation(t={self.time_s:.3f} s, image {rendered})"
+class ArmObservation(CameraObservation):
+    """What the world looks like now; ``.rgb`` renders the third-person camera on first access."""
 
 
 class ArmWorld(PybulletWorld):
@@ -488,7 +462,10 @@ class ArmWorld(PybulletWorld):
                 best = (contact[8], body)
         if best is None:
             return
-        body = best[1]
+        self._attach_body(best[1])
+
+    def _attach_body(self, body: int) -> None:
+        """Fix ``body`` to the suction tip where it is now (the cup's constraint, 50 N at most)."""
         cid = self._cid
         tip = p.getLinkState(self._robot, self._tip, computeForwardKinematics=True, physicsClientId=cid)
         block_pos, block_orn = p.getBasePositionAndOrientation(body, physicsClientId=cid)
@@ -522,29 +499,8 @@ class ArmWorld(PybulletWorld):
         if not self.is_block(name):
             raise WorldError(f"only blocks can be attached, not {name!r}; blocks: {list(self._block_names)}")
         self._release()
-        cid = self._cid
-        body = self._names[name]
-        tip = p.getLinkState(self._robot, self._tip, computeForwardKinematics=True, physicsClientId=cid)
-        block_pos, block_orn = p.getBasePositionAndOrientation(body, physicsClientId=cid)
-        inv_pos, inv_orn = p.invertTransform(tip[4], tip[5], physicsClientId=cid)
-        rel_pos, rel_orn = p.multiplyTransforms(inv_pos, inv_orn, block_pos, block_orn, physicsClientId=cid)
-        self._constraint = p.createConstraint(
-            parentBodyUniqueId=self._robot,
-            parentLinkIndex=self._tip,
-            childBodyUniqueId=body,
-            childLinkIndex=-1,
-            jointType=p.JOINT_FIXED,
-            jointAxis=(0, 0, 0),
-            parentFramePosition=rel_pos,
-            childFramePosition=(0, 0, 0),
-            parentFrameOrientation=rel_orn,
-            childFrameOrientation=(0, 0, 0, 1),
-            physicsClientId=cid,
-        )
-        p.changeConstraint(self._constraint, maxForce=SUCTION_MAX_FORCE_N, physicsClientId=cid)
-        p.setCollisionFilterPair(self._robot, body, self._tip, -1, 0, physicsClientId=cid)
+        self._attach_body(self._names[name])
         self._suction_on = True
-        self._held = name
 
     def schedule_drop(self, at_s: float) -> None:
         """Drop whatever is held at sim time ``at_s`` (a scripted drop, for tests and demos)."""

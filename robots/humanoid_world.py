@@ -40,7 +40,7 @@ from robots.locomotion import (
     WalkCommand,
     load_policy,
 )
-from robots.pybullet_world import PybulletWorld
+from robots.pybullet_world import CameraObservation, PybulletWorld
 
 __all__ = [
     "CONTROL_DT_S",
@@ -212,29 +212,8 @@ class _Pending:
     drops_s: list[float] = field(default_factory=list)
 
 
-class HumanoidObservation:
-    """A snapshot handle: the world, the time, and the head camera image rendered on first access."""
-
-    def __init__(self, world: HumanoidWorld) -> None:
-        self.world = world
-        self.time_s = world.time_s
-        self._step_index = world.step_index
-        self._rgb: np.ndarray | None = None
-
-    @property
-    def rgb(self) -> np.ndarray:
-        if self._rgb is None:
-            if self.world.step_index != self._step_index:
-                raise WorldError(
-                    f"observation from t={self.time_s:.3f} s is stale (world now at "
-                    f"t={self.world.time_s:.3f} s); read .rgb before stepping the world, or observe() again"
-                )
-            self._rgb = self.world.render_rgb()
-        return self._rgb
-
-    def __repr__(self) -> str:
-        rendered = "rendered" if self._rgb is not None else "not rendered"
-        return f"HumanoidObservation(t={self.time_s:.3f} s, image {rendered})"
+class HumanoidObservation(CameraObservation):
+    """What the world looks like now; ``.rgb`` renders the head camera on first access."""
 
 
 class HumanoidWorld(PybulletWorld):

@@ -53,7 +53,8 @@ def test_pick_then_place_stacks_red_on_brown(ik: str) -> None:
         assert pick_steps >= 10 and place_steps >= 10
         for steps in (pick_steps, place_steps):
             duration_s = steps * world.config.control_dt_s
-            assert 1.0 <= duration_s <= 1.8
+            assert duration_s >= 1.0, duration_s  # not rushed
+            assert duration_s <= 1.8, duration_s  # nor slower than the paper's pace
 
 
 def test_three_block_stack_and_topple(world: ArmWorld) -> None:
