@@ -88,9 +88,11 @@ TOOL_RGBA = (0.25, 0.25, 0.28, 1.0)
 KNOCK_KINDS: tuple[str, ...] = ("push", "topple")
 DISTURBANCE_KINDS: tuple[str, ...] = ("drop", "push", "topple", "place_noise")
 
-CAMERA_EYE_M = (1.15, 0.0, 0.62)  # [m] third-person camera, facing the robot across the table
-CAMERA_TARGET_M = (0.40, 0.0, 0.08)  # [m]
-CAMERA_FOV_DEG = 50.0
+# Third-person camera facing the robot across the table, framed on the layout area so that the
+# blocks (and a held block up to ~0.25 m above them) fill as much of the detector's image as fits.
+CAMERA_EYE_M = (1.00, 0.0, 0.80)  # [m]
+CAMERA_TARGET_M = (0.50, 0.0, 0.03)  # [m]
+CAMERA_FOV_DEG = 46.0
 
 
 @dataclass(frozen=True)
@@ -100,7 +102,7 @@ class ArmWorldConfig:
     block_colors: tuple[str, ...] = ("brown", "red", "green")
     drop_prob_per_s: float = 0.0  # [1/s] chance per second that a held block falls, in [0, 1]
     place_noise_cm: float = 0.0  # [cm] largest place-target offset, in [0, 10]
-    camera_size_px: int = 64  # [px] square camera image, 16..512
+    camera_size_px: int = 96  # [px] square camera image, 16..512
     ik: str = "pinocchio"  # IK back-end, one of IK_BACKENDS
     gui: bool = False  # pybullet GUI instead of DIRECT
     control_dt_s: float = 0.05  # [s] control period, a multiple of 1/240 s

@@ -161,6 +161,14 @@ class PickMotion(Motion):
     def __init__(self, world: ArmWorld, obj: str) -> None:
         super().__init__(world)
         self.obj = world.check_name(obj)
+        self._grasp_tool_z: float | None = None
+
+    @property
+    def lifted_m(self) -> float:
+        """How far the tool has risen since the grasp (0 before it)."""
+        if self._grasp_tool_z is None:
+            return 0.0
+        return float(self.world.tool_pose().position[2] - self._grasp_tool_z)
 
     def _step(self) -> None:
         world, obj = self.world, self.obj
@@ -198,6 +206,7 @@ class PickMotion(Motion):
                 world.hold_arm()
                 self._segment = None
                 target = world.tool_pose().position.copy()
+                self._grasp_tool_z = float(target[2])
                 target[2] += LIFT_HEIGHT_M
                 if not self._plan_to(target, f"lifting {obj}"):
                     return

@@ -10,6 +10,7 @@ from doremi_bt.facts import Fact
 from doremi_bt.skill import SkillLeaf, SkillRegistry
 from robots.motions import TABLE, Motion, PickMotion, PlaceMotion
 
+VISIBLE_LIFT_M = 0.02  # [m] lift after which a held block is visibly off its support
 _MOTION_STATUS = {"running": Status.RUNNING, "succeeded": Status.SUCCESS, "failed": Status.FAILURE}
 
 
@@ -46,7 +47,11 @@ class ArmPick(_ArmSkill):
         return frozenset({Fact("holding", (self.args[0],))})
 
     def achieved_facts(self) -> frozenset[Fact]:
-        grasped = self.motion is not None and self.motion.phase in ("lift", "done")
+        # A camera cannot tell a grasp from a touch: the hold is claimed once the lift shows it.
+        motion = self.motion
+        grasped = isinstance(motion, PickMotion) and (
+            motion.phase == "done" or (motion.phase == "lift" and motion.lifted_m >= VISIBLE_LIFT_M)
+        )
         return self.achieves() if grasped else frozenset()
 
 

@@ -8,7 +8,7 @@ from doremi_bt.cli import main
 from doremi_bt.runner import RunSpec, build_episode, run
 from doremi_bt.skill import check_skill
 from robots.arm_world import ArmWorld, ArmWorldConfig
-from skills.arm import ARM_SKILLS, ArmPlace
+from skills.arm import ARM_SKILLS, VISIBLE_LIFT_M, ArmPick, ArmPlace
 
 QUIET = {"drop_prob_per_s": 0.0, "place_noise_cm": 0.0}
 
@@ -56,6 +56,23 @@ def test_a_drop_during_place_is_caught_within_one_period_and_aborts_the_motion()
     assert place.status == Status.INVALID and place.motion.phase == "halted"
     assert place.motion.message.startswith("halted while moving red block")
     assert record.success and record.replans == 1
+
+
+def test_a_pick_reports_holding_only_once_the_lift_shows_it():
+    seen = []
+
+    def watch_first_pick(episode, skill):
+        if isinstance(skill, ArmPick) and skill.motion is not None and skill.step_label.startswith("(1)"):
+            seen.append((skill.motion.phase, skill.motion.lifted_m, bool(skill.achieved_facts())))
+
+    _episode, record = run_with_trigger(RunSpec(task="stack", seed=0, task_options=QUIET), watch_first_pick)
+    assert record.success
+    lifting = [(lifted, achieved) for phase, lifted, achieved in seen if phase == "lift"]
+    assert any(not achieved for _lifted, achieved in lifting), "no tick saw the grasp before the lift showed"
+    assert any(achieved for _lifted, achieved in lifting), "the pick never reported holding while lifting"
+    for lifted, achieved in lifting:
+        assert achieved == (lifted >= VISIBLE_LIFT_M), lifted
+    assert all(not achieved for phase, _lifted, achieved in seen if phase not in ("lift", "done"))
 
 
 def knock_tower_during(step_label):

@@ -205,6 +205,64 @@ def test_scene_sets_are_balanced_labelled_and_keep_heldout_pairs_out_of_training
     assert [q.text for q in again.questions] == [q.text for q in train.questions]
 
 
+def test_episode_frames_are_loop_images_labelled_by_the_oracle(tmp_path: Path) -> None:
+    from doremi_bt.facts import parse_fact
+
+    config = DatasetConfig(scenes=2, episode_frames=12, image_size_px=32, seed=3, split="train")
+    frames = generate_scenes(config)
+    assert list(frames.sources) == ["scene"] * 2 + ["episode"] * 12
+    assert frames.images.shape == (14, 32, 32, 3) and frames.images[2:].std() > 10
+    scenes_with_questions = {q.scene for q in frames.questions}
+    assert scenes_with_questions == set(range(14))
+    # every question parses into a fact the oracle judges; both answers occur among the frames
+    episode_questions = [q for q in frames.questions if q.scene >= 2]
+    assert all(parse_fact(q.text) is not None for q in episode_questions)
+    assert {q.label for q in episode_questions} == {True, False}
+    assert {q.kind for q in episode_questions} >= {"holding", "on_table"}
+    loaded = SceneSet.load(frames.save(tmp_path / "frames.npz"))
+    assert loaded.source_of(5) == "episode" and loaded.source_of(0) == "scene"
+    again = generate_scenes(config)
+    np.testing.assert_array_equal(again.images, frames.images)
+    assert [q.label for q in again.questions] == [q.label for q in frames.questions]
+
+
+def test_dataset_config_rejects_an_empty_set() -> None:
+    with pytest.raises(ConfigError, match="both are 0"):
+        DatasetConfig(scenes=0, episode_frames=0)
+    with pytest.raises(ConfigError, match="episode_frames"):
+        DatasetConfig(episode_frames=-1)
+
+
+def test_shift_augmentation_moves_each_image_with_its_mask() -> None:
+    from doremi_bt.vlm.train import shifted
+
+    rng = np.random.default_rng(0)
+    masks = rng.integers(-1, 6, size=(16, 24, 24)).astype(np.int8)
+    images = np.repeat((masks.astype(np.int16) + 1)[..., None] * 30, 3, axis=-1).astype(np.uint8)
+    moved_images, moved_masks = shifted(images, masks, 2, np.random.default_rng(1))
+    inside = moved_masks >= 0
+    assert inside.any()
+    np.testing.assert_array_equal(moved_images[..., 0][inside], (moved_masks[inside].astype(int) + 1) * 30)
+    for original, moved in zip(masks, moved_masks, strict=True):
+        offsets = [
+            (dy, dx)
+            for dy in range(-2, 3)
+            for dx in range(-2, 3)
+            if np.array_equal(moved[2:-2, 2:-2], original[2 + dy : 22 + dy, 2 + dx : 22 + dx])
+        ]
+        assert offsets, "a shifted mask is not the original moved by at most 2 px"
+    assert not np.array_equal(moved_masks, masks)
+    same_images, same_masks = shifted(images, masks, 0, np.random.default_rng(1))
+    assert same_images is images and same_masks is masks
+
+
+def test_the_patch_grid_follows_the_image_size() -> None:
+    spec = SmallBlip2Spec.for_image_size(96)
+    assert (spec.image_size_px, spec.patch_size_px) == (96, 12)
+    with pytest.raises(ConfigError, match="multiple of 8"):
+        SmallBlip2Spec.for_image_size(100)
+
+
 def test_scene_set_load_rejects_a_missing_file(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="detector dataset"):
         SceneSet.load(tmp_path / "none.npz")

@@ -20,12 +20,15 @@ def add_commands(subparsers: Any) -> None:
 
     dataset = commands.add_parser("dataset", help="render labelled arm-world scenes with questions")
     dataset.add_argument("--out", default=DEFAULT_TRAIN_SET, help="the .npz to write")
-    dataset.add_argument("--scenes", type=int, default=20000)
+    dataset.add_argument("--scenes", type=int, default=12000, help="random layouts")
+    dataset.add_argument(
+        "--episode-frames", type=int, default=16000, help="detector-query frames from DoReMi episodes"
+    )
     dataset.add_argument(
         "--split", default="train", help="train | heldout (disjoint layouts and colour pairs)"
     )
     dataset.add_argument("--seed", type=int, default=0)
-    dataset.add_argument("--image-size-px", type=int, default=64)
+    dataset.add_argument("--image-size-px", type=int, default=96)
     dataset.add_argument("--questions-per-scene", type=int, default=8)
 
     train = commands.add_parser("train", help="train the small BLIP-2 from scratch (staged)")
@@ -33,7 +36,7 @@ def add_commands(subparsers: Any) -> None:
     train.add_argument("--heldout-set", default=DEFAULT_HELDOUT_SET, help="evaluated at each checkpoint")
     train.add_argument("--out", default="out/vlm/model", help="model folder to write")
     train.add_argument("--seed", type=int, default=0)
-    train.add_argument("--vision-steps", type=int, default=3000)
+    train.add_argument("--vision-steps", type=int, default=4000)
     train.add_argument("--language-steps", type=int, default=6000)
     train.add_argument("--joint-steps", type=int, default=1000)
     train.add_argument("--batch-images", type=int, default=48)
@@ -79,6 +82,7 @@ def _dataset(args: argparse.Namespace) -> int:
         seed=args.seed,
         split=args.split,
         questions_per_scene=args.questions_per_scene,
+        episode_frames=args.episode_frames,
     )
     start = time.perf_counter()
     scenes = generate_scenes(config)

@@ -45,7 +45,8 @@ class Confusion:
 
 @dataclass(frozen=True)
 class Evaluation:
-    """Overall counts and counts per question kind, hard negatives and held-out colour pairs."""
+    """Overall counts and counts per question kind, image source (random layout or episode frame),
+    hard negatives and held-out colour pairs."""
 
     overall: Confusion
     by_group: dict[str, Confusion] = field(default_factory=dict)
@@ -77,6 +78,7 @@ def summarise(scenes: SceneSet, probabilities: Sequence[float], threshold: float
     groups: dict[str, list[int]] = {}
     for i, question in enumerate(scenes.questions):
         groups.setdefault(f"kind={question.kind}", []).append(i)
+        groups.setdefault(f"source={scenes.source_of(question.scene)}", []).append(i)
         if question.hard:
             groups.setdefault("hard negatives", []).append(i)
         if _heldout_pair(question.text):

@@ -29,10 +29,10 @@ IMAGE_STD = (0.30, 0.30, 0.32)
 
 @dataclass(frozen=True)
 class SmallBlip2Spec:
-    """Sizes of the small BLIP-2; defaults give ~1.4 M parameters (5.6 MB in float32)."""
+    """Sizes of the small BLIP-2; defaults give ~1.3 M parameters (5.2 MB in float32)."""
 
-    image_size_px: int = 64
-    patch_size_px: int = 8
+    image_size_px: int = 96
+    patch_size_px: int = 12  # an 8 x 8 grid of patches: a block spans one or two of them
     vision_hidden: int = 128
     vision_layers: int = 4
     qformer_hidden: int = 128
@@ -42,6 +42,13 @@ class SmallBlip2Spec:
     text_layers: int = 2
     heads: int = 4
     mlp_ratio: int = 2
+
+    @classmethod
+    def for_image_size(cls, size_px: int) -> SmallBlip2Spec:
+        """The default sizes with an 8 x 8 patch grid over ``size_px`` images."""
+        if size_px % 8:
+            raise ConfigError(f"image_size_px={size_px} must be a multiple of 8 (an 8 x 8 patch grid)")
+        return cls(image_size_px=size_px, patch_size_px=size_px // 8)
 
     def __post_init__(self) -> None:
         if self.image_size_px % self.patch_size_px:

@@ -50,6 +50,7 @@ class TrainConfig:
     threads: int = 1
     log_every: int = 100
     checkpoint_every: int = 1000
+    shift_px: int = 2  # stage-1 augmentation: random image shifts up to this many pixels
     vision_from: str | None = None  # a model folder whose vision tower replaces stage 1 (resume)
     resume_from: str | None = None  # a model folder to continue from: all weights, stage 1 skipped
 
@@ -57,6 +58,8 @@ class TrainConfig:
         for name in ("vision_steps", "language_steps", "joint_steps"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"{name}={getattr(self, name)!r}; accepted: an integer >= 0")
+        if not isinstance(self.shift_px, int) or not 0 <= self.shift_px <= 8:
+            raise ConfigError(f"shift_px={self.shift_px!r}; accepted: an integer 0..8")
         for name in ("batch_images", "batch_questions", "threads", "log_every", "checkpoint_every"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name}={getattr(self, name)!r}; accepted: an integer >= 1")
@@ -142,6 +145,25 @@ def image_features_from_vision(model: Any, vision_embeds: Any) -> Any:
     )
 
 
+def shifted(
+    images: np.ndarray, masks: np.ndarray, max_px: int, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """Each image and its mask moved by up to ``max_px`` pixels each way (edges repeated, mask -1):
+    the labels are relations between blocks, which a small shift does not change."""
+    if max_px == 0:
+        return images, masks
+    size = images.shape[1]
+    pad = ((0, 0), (max_px, max_px), (max_px, max_px))
+    wide_images = np.pad(images, (*pad, (0, 0)), mode="edge")
+    wide_masks = np.pad(masks, pad, constant_values=-1)
+    out_images = np.empty_like(images)
+    out_masks = np.empty_like(masks)
+    for i, (dy, dx) in enumerate(rng.integers(0, 2 * max_px + 1, size=(len(images), 2))):
+        out_images[i] = wide_images[i, dy : dy + size, dx : dx + size]
+        out_masks[i] = wide_masks[i, dy : dy + size, dx : dx + size]
+    return out_images, out_masks
+
+
 def patch_targets(masks: Any, patch_px: int, colors: int) -> tuple[Any, Any]:
     """Per patch: the objects it shows (B, P, colors + 1) and its dominant block (B, P), -1 if none."""
     import torch
@@ -181,18 +203,18 @@ def _train_vision(model: Any, processor: Any, scenes: SceneSet, config: TrainCon
     schedule = _warmup_cosine(optimizer, config.vision_steps)
     rng = np.random.default_rng([config.seed, 1])
     targets = torch.from_numpy(scenes.supports)
-    masks = torch.from_numpy(scenes.masks)
     patch_px = vision.config.patch_size
     vision.train()
     running = []
     for step in range(config.vision_steps):
         batch = rng.integers(0, len(scenes.images), size=config.batch_images)
-        out = vision(pixel_values=pixels_from_uint8(scenes.images[batch], processor))
+        images, batch_masks = shifted(scenes.images[batch], scenes.masks[batch], config.shift_px, rng)
+        out = vision(pixel_values=pixels_from_uint8(images, processor))
         patches = out.last_hidden_state[:, 1:]
         pooled = torch.cat([out.pooler_output, patches.mean(1)], dim=-1)
         logits = scene_head(pooled).view(-1, len(COLORS), classes)
         scene_loss = torch.nn.functional.cross_entropy(logits.flatten(0, 1), targets[batch].flatten())
-        presence, dominant = patch_targets(masks[batch], patch_px, len(COLORS))
+        presence, dominant = patch_targets(torch.from_numpy(batch_masks), patch_px, len(COLORS))
         patch_logits = patch_head(patches)
         presence_loss = torch.nn.functional.binary_cross_entropy_with_logits(
             patch_logits[..., : len(COLORS) + 1], presence
@@ -416,7 +438,7 @@ def train(
     log = _Log(out / "train.log", echo)
     scenes = SceneSet.load(config.train_set)
     heldout = SceneSet.load(config.heldout_set) if config.heldout_set else None
-    spec = spec or SmallBlip2Spec(image_size_px=scenes.config.image_size_px)
+    spec = spec or SmallBlip2Spec.for_image_size(scenes.config.image_size_px)
     if spec.image_size_px != scenes.images.shape[1]:
         raise ConfigError(
             f"the scene set's images are {scenes.images.shape[1]} px but the model takes "
@@ -447,6 +469,8 @@ def train(
         log(f"vision tower from {config.vision_from} (stage 1 skipped)")
     else:
         _train_vision(model, processor, scenes, config, log)
+        save_small_blip2(model, tokenizer, processor, out)  # a tower to resume from (--vision-from)
+        log(f"vision tower saved to {out}")
     query_head = _train_language(model, processor, bank, scenes, config, log, yes_no, checkpoint)
     if config.joint_steps:
         train_joint(

@@ -212,7 +212,7 @@ def test_step_rejects_bad_durations(world: ArmWorld) -> None:
 def test_camera_image_and_lazy_observation(world: ArmWorld) -> None:
     world.reset(np.random.default_rng(0))
     image = world.render_rgb()
-    assert image.shape == (64, 64, 3) and image.dtype == np.uint8
+    assert image.shape == (96, 96, 3) and image.dtype == np.uint8
     assert image.std() > 5.0  # not a uniform frame
     obs = world.observe()
     assert isinstance(obs, ArmObservation) and obs.time_s == world.time_s
