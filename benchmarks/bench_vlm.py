@@ -33,7 +33,7 @@ def main() -> None:
     parser.add_argument("--model", default=str(BUNDLED_WEIGHTS))
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--repeats", type=int, default=200)
-    parser.add_argument("--camera-size-px", type=int, default=64)
+    parser.add_argument("--camera-size-px", type=int, default=ArmWorldConfig().camera_size_px)
     args = parser.parse_args()
 
     detector = Blip2Detector(args.model, DetectorOptions(threads=args.threads))

@@ -261,6 +261,17 @@ class PlaceMotion(Motion):
         self.offset_m = np.zeros(2)
         self._grip_offset = np.zeros(3)  # held block centre minus tool tip [m]
         self._table_spot: np.ndarray | None = None
+        self._release_tool_z: float | None = None  # [m] tool height at release, once descending
+
+    @property
+    def clearance_m(self) -> float:
+        """How far the held block's bottom is above where it will be released (inf before the descent)."""
+        if self._release_tool_z is None:
+            return float("inf")
+        if self.phase != "descend":
+            return PLACE_CLEARANCE_M
+        rise = self.world.tool_pose().position[2] - self._release_tool_z
+        return float(max(rise, 0.0) + PLACE_CLEARANCE_M)
 
     def _receptacle_top(self) -> np.ndarray:
         """Centre of the receptacle's top face [m]; on the table, a free spot chosen once."""
@@ -300,8 +311,10 @@ class PlaceMotion(Motion):
             self._set_phase("move_above", f"moving {obj} above {rec}")
         if self.phase == "move_above":
             if self._track():
-                if not self._plan_to(self._block_target(PLACE_CLEARANCE_M), f"lowering {obj} onto {rec}"):
+                release = self._block_target(PLACE_CLEARANCE_M)
+                if not self._plan_to(release, f"lowering {obj} onto {rec}"):
                     return
+                self._release_tool_z = float(release[2])
                 self._set_phase("descend", f"lowering {obj} onto {rec}")
             return
         if self.phase == "descend":

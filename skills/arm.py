@@ -10,7 +10,8 @@ from doremi_bt.facts import Fact
 from doremi_bt.skill import SkillLeaf, SkillRegistry
 from robots.motions import TABLE, Motion, PickMotion, PlaceMotion
 
-VISIBLE_LIFT_M = 0.02  # [m] lift after which a held block is visibly off its support
+# [m] how far a held block must be off its support for the camera to tell held from resting (~4 px)
+VISIBLE_CLEARANCE_M = 0.03
 _MOTION_STATUS = {"running": Status.RUNNING, "succeeded": Status.SUCCESS, "failed": Status.FAILURE}
 
 
@@ -50,7 +51,7 @@ class ArmPick(_ArmSkill):
         # A camera cannot tell a grasp from a touch: the hold is claimed once the lift shows it.
         motion = self.motion
         grasped = isinstance(motion, PickMotion) and (
-            motion.phase == "done" or (motion.phase == "lift" and motion.lifted_m >= VISIBLE_LIFT_M)
+            motion.phase == "done" or (motion.phase == "lift" and motion.lifted_m >= VISIBLE_CLEARANCE_M)
         )
         return self.achieves() if grasped else frozenset()
 
@@ -74,7 +75,12 @@ class ArmPlace(_ArmSkill):
         return self.achieves() if placed else frozenset()
 
     def ended_facts(self) -> frozenset[Fact]:
-        released = self.motion is not None and self.motion.phase in ("release", "retreat", "done")
+        # The hold ends at the release; the camera loses sight of it as the block nears its support.
+        motion = self.motion
+        released = isinstance(motion, PlaceMotion) and (
+            motion.phase in ("release", "retreat", "done")
+            or (motion.phase == "descend" and motion.clearance_m < VISIBLE_CLEARANCE_M)
+        )
         return frozenset({Fact("holding", (self.args[0],))}) if released else frozenset()
 
 

@@ -8,7 +8,7 @@ from doremi_bt.cli import main
 from doremi_bt.runner import RunSpec, build_episode, run
 from doremi_bt.skill import check_skill
 from robots.arm_world import ArmWorld, ArmWorldConfig
-from skills.arm import ARM_SKILLS, VISIBLE_LIFT_M, ArmPick, ArmPlace
+from skills.arm import ARM_SKILLS, VISIBLE_CLEARANCE_M, ArmPick, ArmPlace
 
 QUIET = {"drop_prob_per_s": 0.0, "place_noise_cm": 0.0}
 
@@ -71,8 +71,25 @@ def test_a_pick_reports_holding_only_once_the_lift_shows_it():
     assert any(not achieved for _lifted, achieved in lifting), "no tick saw the grasp before the lift showed"
     assert any(achieved for _lifted, achieved in lifting), "the pick never reported holding while lifting"
     for lifted, achieved in lifting:
-        assert achieved == (lifted >= VISIBLE_LIFT_M), lifted
+        assert achieved == (lifted >= VISIBLE_CLEARANCE_M), lifted
     assert all(not achieved for phase, _lifted, achieved in seen if phase not in ("lift", "done"))
+
+
+def test_a_place_stops_watching_the_hold_once_the_block_nears_its_support():
+    seen = []
+
+    def watch_first_place(episode, skill):
+        if isinstance(skill, ArmPlace) and skill.motion is not None and skill.step_label.startswith("(2)"):
+            seen.append((skill.motion.phase, skill.motion.clearance_m, bool(skill.ended_facts())))
+
+    _episode, record = run_with_trigger(RunSpec(task="stack", seed=0, task_options=QUIET), watch_first_place)
+    assert record.success
+    descending = [(clearance, ended) for phase, clearance, ended in seen if phase == "descend"]
+    assert any(not ended for _clearance, ended in descending) and any(ended for _c, ended in descending)
+    for clearance, ended in descending:
+        assert ended == (clearance < VISIBLE_CLEARANCE_M), clearance
+    assert all(not ended for phase, _clearance, ended in seen if phase == "move_above")
+    assert all(ended for phase, _clearance, ended in seen if phase in ("release", "retreat"))
 
 
 def knock_tower_during(step_label):

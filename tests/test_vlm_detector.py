@@ -263,6 +263,22 @@ def test_the_patch_grid_follows_the_image_size() -> None:
         SmallBlip2Spec.for_image_size(100)
 
 
+def test_several_scene_sets_train_as_one(tiny_scenes: tuple[Path, Path], tmp_path: Path) -> None:
+    train, heldout = (SceneSet.load(path) for path in tiny_scenes)
+    both = SceneSet.load_many(f"{tiny_scenes[0]}, {tiny_scenes[1]}")
+    assert len(both.images) == len(train.images) + len(heldout.images) == len(both.supports)
+    np.testing.assert_array_equal(both.images[len(train.images) :], heldout.images)
+    moved = both.questions[len(train.questions) :]
+    assert [(q.scene - len(train.images), q.text, q.label) for q in moved] == [
+        (q.scene, q.text, q.label) for q in heldout.questions
+    ]
+    small = generate_scenes(DatasetConfig(scenes=1, image_size_px=16)).save(tmp_path / "small.npz")
+    with pytest.raises(ConfigError, match="different image sizes"):
+        SceneSet.load_many(f"{tiny_scenes[0]},{small}")
+    with pytest.raises(ConfigError, match="comma-separated"):
+        SceneSet.load_many(" , ")
+
+
 def test_scene_set_load_rejects_a_missing_file(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="detector dataset"):
         SceneSet.load(tmp_path / "none.npz")

@@ -32,7 +32,9 @@ def add_commands(subparsers: Any) -> None:
     dataset.add_argument("--questions-per-scene", type=int, default=8)
 
     train = commands.add_parser("train", help="train the small BLIP-2 from scratch (staged)")
-    train.add_argument("--train-set", default=DEFAULT_TRAIN_SET)
+    train.add_argument(
+        "--train-set", default=DEFAULT_TRAIN_SET, help="a scene set, or several comma-separated"
+    )
     train.add_argument("--heldout-set", default=DEFAULT_HELDOUT_SET, help="evaluated at each checkpoint")
     train.add_argument("--out", default="out/vlm/model", help="model folder to write")
     train.add_argument("--seed", type=int, default=0)

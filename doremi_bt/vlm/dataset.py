@@ -17,7 +17,7 @@ never stacked or asked about in the train split.
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -109,6 +109,42 @@ class SceneSet:
             config=np.array(json.dumps(asdict(self.config))),
         )
         return out
+
+    @classmethod
+    def concatenate(cls, parts: list[SceneSet]) -> SceneSet:
+        """One set of the parts' images and questions (scene indices renumbered); sizes must agree."""
+        if not parts:
+            raise ConfigError("no scene sets to concatenate")
+        sizes = {part.images.shape[1:] for part in parts}
+        if len(sizes) > 1:
+            raise ConfigError(
+                f"scene sets of different image sizes {sorted(sizes)} cannot be trained together"
+            )
+        questions: list[Question] = []
+        offset = 0
+        for part in parts:
+            questions += [replace(q, scene=q.scene + offset) for q in part.questions]
+            offset += len(part.images)
+        sources = [
+            part.sources if part.sources is not None else np.full(len(part.images), "scene") for part in parts
+        ]
+        return cls(
+            np.concatenate([part.images for part in parts]),
+            np.concatenate([part.masks for part in parts]),
+            np.concatenate([part.supports for part in parts]),
+            questions,
+            parts[0].config,
+            np.concatenate(sources),
+        )
+
+    @classmethod
+    def load_many(cls, paths: str) -> SceneSet:
+        """``"a.npz"`` or ``"a.npz,b.npz"``: one set, or several trained on together."""
+        names = [name.strip() for name in paths.split(",") if name.strip()]
+        if not names:
+            raise ConfigError(f"train_set={paths!r}; accepted: one .npz path or several, comma-separated")
+        parts = [cls.load(name) for name in names]
+        return parts[0] if len(parts) == 1 else cls.concatenate(parts)
 
     @classmethod
     def load(cls, path: str | Path) -> SceneSet:

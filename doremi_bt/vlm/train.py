@@ -35,7 +35,7 @@ from doremi_bt.vlm.prompt import answer_token_ids, encode_questions, question_fo
 class TrainConfig:
     """One training run; the same config and data give the same weights."""
 
-    train_set: str
+    train_set: str  # one .npz, or several comma-separated
     out_dir: str
     heldout_set: str | None = None
     seed: int = 0
@@ -351,8 +351,10 @@ def train_joint(
     checkpoint: Callable[[str], None] | None = None,
     checkpoint_every: int = 1000,
     query_head: Any = None,
+    shift_px: int = 0,
 ) -> None:
-    """End-to-end steps: ``batch_images`` images, all their questions, one vision pass per image."""
+    """End-to-end steps: ``batch_images`` images, all their questions, one vision pass per image
+    (each image shifted by up to ``shift_px`` pixels, as in stage 1)."""
     import torch
 
     from doremi_bt.vlm.detector import score_questions
@@ -373,9 +375,9 @@ def train_joint(
         chosen = rng.choice(scene_ids, size=min(batch_images, len(scene_ids)), replace=False)
         rows = torch.tensor([r for s in chosen for r in by_scene[int(s)]])
         index = torch.tensor([i for i, s in enumerate(chosen) for _ in by_scene[int(s)]])
-        features = model.get_image_features(
-            pixel_values=pixels_from_uint8(scenes.images[chosen], processor), return_dict=True
-        )
+        images, _ = shifted(scenes.images[chosen], scenes.masks[chosen], shift_px, rng)
+        pixels = pixels_from_uint8(images, processor)
+        features = model.get_image_features(pixel_values=pixels, return_dict=True)
         log_odds = score_questions(
             model, features, index, bank.input_ids[rows], bank.attention_mask[rows], *yes_no
         )
@@ -436,7 +438,7 @@ def train(
     torch.set_num_threads(config.threads)
     out = Path(config.out_dir)
     log = _Log(out / "train.log", echo)
-    scenes = SceneSet.load(config.train_set)
+    scenes = SceneSet.load_many(config.train_set)
     heldout = SceneSet.load(config.heldout_set) if config.heldout_set else None
     spec = spec or SmallBlip2Spec.for_image_size(scenes.config.image_size_px)
     if spec.image_size_px != scenes.images.shape[1]:
@@ -488,6 +490,7 @@ def train(
             checkpoint=checkpoint,
             checkpoint_every=config.checkpoint_every,
             query_head=query_head,
+            shift_px=config.shift_px,
         )
     checkpoint("done")
     log(f"wrote {out}")
