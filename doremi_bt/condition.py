@@ -198,6 +198,8 @@ class ConstraintCondition(py_trees.behaviour.Behaviour):  # type: ignore[misc]
         self.violation = Violation(self.constraint.text, self.monitor.clock.now_s, self.monitor.step_label)
         self.feedback_message = f"violated: {verdict}"
         if self.monitor.episode is not None:
-            context = {c.text: v.satisfied for c, v in self.monitor.verdicts.items()}
+            ended = skill.ended_facts() if skill is not None else frozenset()  # no longer meant to hold
+            verdicts = self.monitor.verdicts.items()
+            context = {c.text: v.satisfied for c, v in verdicts if parse_fact(c.text) not in ended}
             self.monitor.episode.record_violation(self.violation, context)
         return Status.FAILURE

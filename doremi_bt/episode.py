@@ -21,7 +21,7 @@ from doremi_bt.condition import Violation, ask_detector
 from doremi_bt.detector import Detector, Verdict
 from doremi_bt.errors import ConfigError, DoremiError
 from doremi_bt.events import EventLog
-from doremi_bt.facts import as_clause, negate_sentence
+from doremi_bt.facts import Fact, as_clause, negate_sentence, parse_fact
 from doremi_bt.plan import Constraint, Feedback, Step, render_plan
 from doremi_bt.planner import ExecutedStep, Outcome, Planner, rollout
 from doremi_bt.skill import SkillLeaf
@@ -83,6 +83,11 @@ def _as_dict(item: Any) -> dict[str, Any]:
     return {k: (round(v, 6) if isinstance(v, float) else v) for k, v in fields.items()}
 
 
+def _positive_fact(sentence: str) -> Fact | None:
+    fact = parse_fact(sentence)
+    return fact.positive() if fact is not None else None
+
+
 def pre_order(root: Behaviour, depth: int = 0) -> list[tuple[int, Behaviour]]:
     nodes = [(depth, root)]
     for child in root.children:
@@ -128,6 +133,7 @@ class Episode:
         self._reported_violations = 0
         self._violations_at_replan = 0
         self._violation_context: dict[str, bool] = {}
+        self._sensed_at_failure: frozenset[Fact] = frozenset()  # from the last failed skill
         self._seen_disturbances = 0
         self._nodes: list[Behaviour] = []
         self.replans = 0
@@ -243,6 +249,7 @@ class Episode:
         outcomes: dict[Status, Outcome] = {Status.SUCCESS: "succeeded", Status.FAILURE: "failed"}
         outcome = outcomes.get(status, "aborted")
         self._set_outcome(leaf.step_label, outcome)
+        self._sensed_at_failure = leaf.sensed_facts() if outcome == "failed" else frozenset()
         fields: dict[str, Any] = {"step": leaf.step_label, "skill": leaf.name, "outcome": outcome}
         if leaf.feedback_message:
             fields["message"] = leaf.feedback_message
@@ -346,13 +353,16 @@ class Episode:
         return True
 
     def step_failure_feedback(self) -> Feedback:
-        """Feedback on a step that failed by itself: which one, and what the detector sees of its
-        constraints now."""
+        """Feedback on a step that failed by itself: which one, what the robot's own sensors state
+        (``SkillLeaf.sensed_facts``), and what the detector sees of its other constraints now."""
         label = self._history_labels[-1] if self._history_labels else "(no step)"
-        texts = [f"{label} did not succeed"]
+        sensed = {fact.positive(): fact for fact in self._sensed_at_failure}
+        # the robot's own sensors first: what the detector adds about where blocks rest comes after
+        texts = [f"{label} did not succeed", *sorted(fact.sentence() for fact in sensed.values())]
         constraints = self.history[-1].step.constraints if self.history else ()
-        if constraints and self.detector is not None:
-            for constraint, verdict in zip(constraints, self.ask(constraints), strict=True):
+        unsensed = [c for c in constraints if _positive_fact(c.text) not in sensed]
+        if unsensed and self.detector is not None:
+            for constraint, verdict in zip(unsensed, self.ask(unsensed), strict=True):
                 text = constraint.text
                 texts.append(as_clause(text) if verdict.satisfied else negate_sentence(text))
         return Feedback(", ".join(texts))

@@ -95,6 +95,11 @@ class SkillLeaf(py_trees.behaviour.Behaviour):  # type: ignore[misc]
         """Facts this skill has deliberately ended so far (a place releases what it held)."""
         return frozenset()
 
+    def sensed_facts(self) -> frozenset[Fact]:
+        """Facts the robot's own sensors state now (a suction cup holding nothing). When the skill
+        fails, the replan's feedback gives these in place of the detector's view of them."""
+        return frozenset()
+
     @property
     def engaged(self) -> bool:
         """True between ``start()`` and ``halt()``."""

@@ -17,7 +17,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from doremi_bt.errors import WorldError
-from robots.arm_world import BLOCK_HALF_M, LAYOUT_X_M, LAYOUT_Y_M, TOOL_DOWN_ROTATION, ArmWorld
+from robots.arm_world import (
+    BLOCK_HALF_M,
+    FIXTURE_HALF_M,
+    LAYOUT_X_M,
+    LAYOUT_Y_M,
+    TOOL_DOWN_ROTATION,
+    ArmWorld,
+)
 from robots.ik import Pose
 
 __all__ = ["MOTION_STATUSES", "Motion", "PickMotion", "PlaceMotion"]
@@ -170,6 +177,18 @@ class PickMotion(Motion):
             return 0.0
         return float(self.world.tool_pose().position[2] - self._grasp_tool_z)
 
+    def _clearance_below(self, obj: str) -> float:
+        """Gap between the held block's bottom and the top of whatever is under it (or the table)."""
+        world = self.world
+        xy, bottom = world.object_position(obj)[:2], world.bottom_z(obj)
+        tops = [0.0]
+        for other in world.object_names():
+            reach = BLOCK_HALF_M + (BLOCK_HALF_M if world.is_block(other) else FIXTURE_HALF_M)
+            under = np.all(np.abs(world.object_position(other)[:2] - xy) < reach)
+            if other != obj and under and world.top_z(other) <= bottom + 1e-3:
+                tops.append(world.top_z(other))
+        return bottom - max(tops)
+
     def _step(self) -> None:
         world, obj = self.world, self.obj
         if self.phase == "idle":
@@ -177,8 +196,18 @@ class PickMotion(Motion):
                 self._fail(f"{obj} cannot be picked; pickable: {list(world.block_names())}")
                 return
             held = world.held_object()
-            if held == obj:
-                self._succeed(f"already holding {obj}")
+            if held == obj:  # lift it clear, as a pick would have: then the camera sees it is held
+                clearance = self._clearance_below(obj)
+                if clearance >= LIFT_HEIGHT_M - 1e-3:
+                    self._succeed(f"already holding {obj}")
+                    return
+                target = world.tool_pose().position.copy()
+                self._grasp_tool_z = float(target[2])  # the hold shows anew as the block rises
+                target[2] += LIFT_HEIGHT_M - clearance
+                if not self._plan_to(target, f"lifting {obj}"):
+                    return
+                self._set_phase("lift", f"lifting {obj}, already held")
+                self._track()
                 return
             if held is not None:
                 self._fail(f"cannot pick {obj}: already holding {held}")
@@ -262,6 +291,13 @@ class PlaceMotion(Motion):
         self._grip_offset = np.zeros(3)  # held block centre minus tool tip [m]
         self._table_spot: np.ndarray | None = None
         self._release_tool_z: float | None = None  # [m] tool height at release, once descending
+
+    @property
+    def retreated_m(self) -> float:
+        """How far the tool has risen since the release (0 before the retreat)."""
+        if self.phase not in ("retreat", "done") or self._release_tool_z is None:
+            return 0.0
+        return float(self.world.tool_pose().position[2] - self._release_tool_z)
 
     @property
     def clearance_m(self) -> float:

@@ -34,6 +34,15 @@ class _ArmSkill(SkillLeaf):
         if self.motion is not None:
             self.motion.halt()  # hold the arm where it is; a finished motion holds already
 
+    def sensed_facts(self) -> frozenset[Fact]:
+        # The suction cup knows whether it holds a block, and the arm which one it picked.
+        held = self.world.held_object()
+        blocks = [name for name in self.args if name != TABLE and self.world.is_block(name)]
+        facts = {Fact("holding", (name,), negated=name != held) for name in blocks}
+        if held is not None:
+            facts.add(Fact("holding", (held,)))
+        return frozenset(facts)
+
 
 class ArmPick(_ArmSkill):
     """Approach the block, descend until the suction grabs it, lift."""
@@ -70,8 +79,12 @@ class ArmPlace(_ArmSkill):
         return frozenset({Fact("on", (block, receptacle)), Fact("in", (block, receptacle))})
 
     def achieved_facts(self) -> frozenset[Fact]:
-        # After the release wait the block has settled; only then should it be on the receptacle.
-        placed = self.motion is not None and self.motion.phase in ("retreat", "done")
+        # After the release the block has settled; the camera sees it resting once the cup is clear.
+        motion = self.motion
+        placed = isinstance(motion, PlaceMotion) and (
+            motion.phase == "done"
+            or (motion.phase == "retreat" and motion.retreated_m >= VISIBLE_CLEARANCE_M)
+        )
         return self.achieves() if placed else frozenset()
 
     def ended_facts(self) -> frozenset[Fact]:

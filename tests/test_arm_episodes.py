@@ -5,6 +5,7 @@ import pytest
 from py_trees.common import Status
 
 from doremi_bt.cli import main
+from doremi_bt.detector import Verdict
 from doremi_bt.runner import RunSpec, build_episode, run
 from doremi_bt.skill import check_skill
 from robots.arm_world import ArmWorld, ArmWorldConfig
@@ -90,6 +91,37 @@ def test_a_place_stops_watching_the_hold_once_the_block_nears_its_support():
         assert ended == (clearance < VISIBLE_CLEARANCE_M), clearance
     assert all(not ended for phase, _clearance, ended in seen if phase == "move_above")
     assert all(ended for phase, _clearance, ended in seen if phase in ("release", "retreat"))
+
+
+class AlwaysYes:
+    """A detector stuck on Yes, as a VLM can be on a frame it misreads."""
+
+    def detect(self, observation, constraints):
+        return [Verdict(True, 1.0) for _ in constraints]
+
+
+def test_a_failed_step_reports_what_the_suction_cup_senses_over_the_detector():
+    episode, task = build_episode(RunSpec(task="stack", seed=0, task_options=QUIET))
+    try:
+        episode.detector = AlwaysYes()
+        episode.build()
+        while True:
+            skill = running_skill(episode)
+            lifting = isinstance(skill, ArmPick) and skill.motion is not None and skill.motion.phase == "lift"
+            if lifting and skill.motion.lifted_m > 0.05 and episode.world.held_object() is not None:
+                episode.world.set_suction(False)  # the block falls; the stuck detector does not see it
+            if episode.tick() or episode.replans:
+                break
+            episode.step_world()
+    finally:
+        task.close(episode.world)
+    replan = episode.events.of_kind("replan")[0]
+    assert replan["reason"] == "step failed"
+    (feedback,) = replan["feedback"]
+    assert "(2) Place the red block on the brown block did not succeed" in feedback
+    assert "the robot is not holding red block" in feedback
+    assert "the robot is holding red block" not in feedback  # the detector is not asked what the cup knows
+    assert "the red block is on the brown block" in feedback  # the rest is still the detector's view
 
 
 def knock_tower_during(step_label):

@@ -27,7 +27,7 @@ BUNDLED_WEIGHTS = Path(__file__).parent / "weights"
 DTYPES = ("float32", "float16", "bfloat16")
 SUPPORTED_MODEL_TYPES = ("blip-2", "instructblip")
 REQUIRED_FILES = ("config.json", "preprocessor_config.json")
-BUNDLED_CONFIRM = 1  # --detector vlm: every frame counts (confirm=2 masked a real drop in tests)
+BUNDLED_CONFIRM = 3  # --detector vlm: a held constraint turns No after 3 Nos (0.4 s more latency)
 
 
 @dataclass(frozen=True)
@@ -38,7 +38,7 @@ class DetectorOptions:
     dtype: str = "float32"
     threshold: float = 0.5
     threads: int | None = None  # torch intra-op threads on CPU; None leaves torch's setting
-    confirm: int = 1  # consecutive agreeing queries before a verdict changes (1: every frame counts)
+    confirm: int = 1  # consecutive "No" answers before a held constraint turns "No" (1: every frame)
 
     def __post_init__(self) -> None:
         if self.dtype not in DTYPES:
@@ -253,9 +253,10 @@ class Blip2Detector:
 class ThresholdedDetector:
     """Turns a detector's probabilities into verdicts at its own threshold (not the default 0.5).
 
-    With ``confirm`` > 1 a constraint's verdict changes only after that many consecutive queries
-    agree on the new value (per constraint text, for one episode): single-frame errors are filtered
-    at the cost of (confirm - 1) detector periods of reaction latency.
+    With ``confirm`` > 1 a constraint that held turns to "No" only after that many consecutive
+    "No" answers (per constraint text, for one episode): a single misread frame does not abort a
+    skill, at the cost of (confirm - 1) detector periods of reaction latency. A "Yes" counts at once,
+    so a constraint a skill has just achieved is not held back by the answers from before.
     """
 
     def __init__(self, inner: Blip2Detector) -> None:
@@ -271,8 +272,8 @@ class ThresholdedDetector:
         for constraint, p in zip(constraints, self.inner.detect(observation, constraints), strict=True):
             raw = p >= threshold
             reported, streak = self._state.get(constraint.text, (raw, 0))
-            streak = streak + 1 if raw != reported else 0
-            if streak >= self.confirm:
+            streak = streak + 1 if reported and not raw else 0
+            if raw or streak >= self.confirm:
                 reported, streak = raw, 0
             self._state[constraint.text] = (reported, streak)
             verdicts.append(Verdict(reported, p))

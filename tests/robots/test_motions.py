@@ -135,6 +135,23 @@ def test_place_of_another_block_and_double_pick_fail(world: ArmWorld) -> None:
     assert fixture.advance() == "failed" and "cannot be picked" in fixture.message
 
 
+def test_picking_a_block_already_held_low_lifts_it_clear(world: ArmWorld) -> None:
+    world.reset(np.random.default_rng(0))
+    first = PickMotion(world, "red block")
+    while not (first.phase == "lift" and first.lifted_m > 0.01):
+        first.advance()
+        world.step()
+    first.halt()  # aborted just after the grasp: the block hangs a centimetre above the table
+    assert world.held_object() == "red block" and world.bottom_z("red block") < 0.03
+    again = PickMotion(world, "red block")
+    status, steps = run(again, world)
+    assert (status, again.message) == ("succeeded", "picked red block") and steps > 3
+    assert world.held_object() == "red block"
+    assert abs(world.bottom_z("red block") - 0.10) < 0.01  # the full lift height above the table
+    clear = PickMotion(world, "red block")
+    assert clear.advance() == "succeeded" and clear.message == "already holding red block"
+
+
 def test_pick_fails_when_the_block_is_pushed_away_during_descent(world: ArmWorld) -> None:
     world.reset(np.random.default_rng(0))
     pick = PickMotion(world, "red block")
