@@ -106,6 +106,10 @@ class Motion:
     def _step(self) -> None:
         raise NotImplementedError
 
+    def _tool_rise_m(self, since_z: float | None) -> float:
+        """How far the tool tip is above the height ``since_z`` (0 while that is not yet known)."""
+        return 0.0 if since_z is None else float(self.world.tool_pose().position[2] - since_z)
+
     def _set_phase(self, phase: str, message: str) -> None:
         self.phase = phase
         self.message = message
@@ -173,9 +177,7 @@ class PickMotion(Motion):
     @property
     def lifted_m(self) -> float:
         """How far the tool has risen since the grasp (0 before it)."""
-        if self._grasp_tool_z is None:
-            return 0.0
-        return float(self.world.tool_pose().position[2] - self._grasp_tool_z)
+        return self._tool_rise_m(self._grasp_tool_z)
 
     def _clearance_below(self, obj: str) -> float:
         """Gap between the held block's bottom and the top of whatever is under it (or the table)."""
@@ -295,19 +297,15 @@ class PlaceMotion(Motion):
     @property
     def retreated_m(self) -> float:
         """How far the tool has risen since the release (0 before the retreat)."""
-        if self.phase not in ("retreat", "done") or self._release_tool_z is None:
-            return 0.0
-        return float(self.world.tool_pose().position[2] - self._release_tool_z)
+        return self._tool_rise_m(self._release_tool_z) if self.phase in ("retreat", "done") else 0.0
 
     @property
     def clearance_m(self) -> float:
-        """How far the held block's bottom is above where it will be released (inf before the descent)."""
-        if self._release_tool_z is None:
-            return float("inf")
+        """While lowering: how far the held block's bottom is above where it will be released
+        (inf in every other phase)."""
         if self.phase != "descend":
-            return PLACE_CLEARANCE_M
-        rise = self.world.tool_pose().position[2] - self._release_tool_z
-        return float(max(rise, 0.0) + PLACE_CLEARANCE_M)
+            return float("inf")
+        return max(self._tool_rise_m(self._release_tool_z), 0.0) + PLACE_CLEARANCE_M
 
     def _receptacle_top(self) -> np.ndarray:
         """Centre of the receptacle's top face [m]; on the table, a free spot chosen once."""

@@ -82,8 +82,7 @@ class ArmPlace(_ArmSkill):
         # After the release the block has settled; the camera sees it resting once the cup is clear.
         motion = self.motion
         placed = isinstance(motion, PlaceMotion) and (
-            motion.phase == "done"
-            or (motion.phase == "retreat" and motion.retreated_m >= VISIBLE_CLEARANCE_M)
+            motion.phase == "done" or motion.retreated_m >= VISIBLE_CLEARANCE_M
         )
         return self.achieves() if placed else frozenset()
 
@@ -91,8 +90,7 @@ class ArmPlace(_ArmSkill):
         # The hold ends at the release; the camera loses sight of it as the block nears its support.
         motion = self.motion
         released = isinstance(motion, PlaceMotion) and (
-            motion.phase in ("release", "retreat", "done")
-            or (motion.phase == "descend" and motion.clearance_m < VISIBLE_CLEARANCE_M)
+            motion.phase in ("release", "retreat", "done") or motion.clearance_m < VISIBLE_CLEARANCE_M
         )
         return frozenset({Fact("holding", (self.args[0],))}) if released else frozenset()
 

@@ -18,10 +18,13 @@ def running_skill(episode):
     return next((leaf for leaf in episode.tree.root.iterate() if getattr(leaf, "engaged", False)), None)
 
 
-def run_with_trigger(spec, trigger):
-    """Run an episode, calling ``trigger(episode, skill)`` before every tick."""
+def run_with_trigger(spec, trigger, detector=None):
+    """Run an episode, calling ``trigger(episode, skill)`` before every tick; ``detector`` replaces
+    the spec's."""
     episode, task = build_episode(spec)
     try:
+        if detector is not None:
+            episode.detector = detector
         episode.build()
         while True:
             trigger(episode, running_skill(episode))
@@ -59,15 +62,21 @@ def test_a_drop_during_place_is_caught_within_one_period_and_aborts_the_motion()
     assert record.success and record.replans == 1
 
 
-def test_a_pick_reports_holding_only_once_the_lift_shows_it():
+def watch_step(step_number, probe):
+    """Run the quiet seed-0 stack episode; ``probe(skill)`` on every tick of the numbered step."""
     seen = []
 
-    def watch_first_pick(episode, skill):
-        if isinstance(skill, ArmPick) and skill.motion is not None and skill.step_label.startswith("(1)"):
-            seen.append((skill.motion.phase, skill.motion.lifted_m, bool(skill.achieved_facts())))
+    def watch(episode, skill):
+        if skill is not None and skill.motion is not None and skill.step_label.startswith(f"({step_number})"):
+            seen.append(probe(skill))
 
-    _episode, record = run_with_trigger(RunSpec(task="stack", seed=0, task_options=QUIET), watch_first_pick)
+    _episode, record = run_with_trigger(RunSpec(task="stack", seed=0, task_options=QUIET), watch)
     assert record.success
+    return seen
+
+
+def test_a_pick_reports_holding_only_once_the_lift_shows_it():
+    seen = watch_step(1, lambda pick: (pick.motion.phase, pick.motion.lifted_m, bool(pick.achieved_facts())))
     lifting = [(lifted, achieved) for phase, lifted, achieved in seen if phase == "lift"]
     assert any(not achieved for _lifted, achieved in lifting), "no tick saw the grasp before the lift showed"
     assert any(achieved for _lifted, achieved in lifting), "the pick never reported holding while lifting"
@@ -77,14 +86,9 @@ def test_a_pick_reports_holding_only_once_the_lift_shows_it():
 
 
 def test_a_place_stops_watching_the_hold_once_the_block_nears_its_support():
-    seen = []
-
-    def watch_first_place(episode, skill):
-        if isinstance(skill, ArmPlace) and skill.motion is not None and skill.step_label.startswith("(2)"):
-            seen.append((skill.motion.phase, skill.motion.clearance_m, bool(skill.ended_facts())))
-
-    _episode, record = run_with_trigger(RunSpec(task="stack", seed=0, task_options=QUIET), watch_first_place)
-    assert record.success
+    seen = watch_step(
+        2, lambda place: (place.motion.phase, place.motion.clearance_m, bool(place.ended_facts()))
+    )
     descending = [(clearance, ended) for phase, clearance, ended in seen if phase == "descend"]
     assert any(not ended for _clearance, ended in descending) and any(ended for _c, ended in descending)
     for clearance, ended in descending:
@@ -101,20 +105,13 @@ class AlwaysYes:
 
 
 def test_a_failed_step_reports_what_the_suction_cup_senses_over_the_detector():
-    episode, task = build_episode(RunSpec(task="stack", seed=0, task_options=QUIET))
-    try:
-        episode.detector = AlwaysYes()
-        episode.build()
-        while True:
-            skill = running_skill(episode)
-            lifting = isinstance(skill, ArmPick) and skill.motion is not None and skill.motion.phase == "lift"
-            if lifting and skill.motion.lifted_m > 0.05 and episode.world.held_object() is not None:
-                episode.world.set_suction(False)  # the block falls; the stuck detector does not see it
-            if episode.tick() or episode.replans:
-                break
-            episode.step_world()
-    finally:
-        task.close(episode.world)
+    def drop_during_the_first_lift(episode, skill):
+        lifting = isinstance(skill, ArmPick) and skill.motion is not None and skill.motion.phase == "lift"
+        if lifting and skill.motion.lifted_m > 0.05 and not episode.replans and episode.world.held_object():
+            episode.world.set_suction(False)  # the block falls; the stuck detector does not see it
+
+    spec = RunSpec(task="stack", seed=0, task_options=QUIET)
+    episode, _record = run_with_trigger(spec, drop_during_the_first_lift, detector=AlwaysYes())
     replan = episode.events.of_kind("replan")[0]
     assert replan["reason"] == "step failed"
     (feedback,) = replan["feedback"]

@@ -51,18 +51,6 @@ EPISODE_KEEP_PROB = 0.35  # share of an episode's detector queries kept: frames 
 CONFUSED_ORACLE = "oracle:tpr=0.9,fpr=0.1"
 
 
-def _sentence(kind: str, a: str, b: str | None, capital: bool) -> str:
-    if kind == "holding":
-        text = f"the robot is holding {a} block"
-    elif kind == "on":
-        text = f"the {a} block is on the {b} block"
-    elif kind == "in_fixture":
-        text = f"the {a} block is in the fixture"
-    else:
-        text = f"the {a} block is on the table"
-    return text[0].upper() + text[1:] if capital else text
-
-
 def pair_in_split(split: str, top: str, bottom: str) -> bool:
     """Held-out colour pairs are never asked about (nor taught as supports) in the train split."""
     return split != "train" or (top, bottom) not in HELDOUT_ON_PAIRS
@@ -121,19 +109,18 @@ def label_questions(
     constraints), then hard negatives before easy ones."""
     hints = hard_hints or {}
     held = world.held_object()
-    candidates: list[tuple[str, str, str | None, bool]] = []  # kind, a, b, hard
+    candidates: list[tuple[str, Fact, bool]] = []  # question kind, fact, hard
     for a in present:
-        candidates.append(("holding", a, None, held is not None or hints.get(a) == "hover"))
+        block = f"{a} block"
+        candidates.append(("holding", Fact("holding", (block,)), held is not None or hints.get(a) == "hover"))
         if FIXTURE_NAME in world.object_names():
-            candidates.append(("in_fixture", a, None, False))
-        candidates.append(("on_table", a, None, hints.get(a) in ("hover", "toppled")))
+            candidates.append(("in_fixture", Fact("in", (block, FIXTURE_NAME)), False))
+        candidates.append(("on_table", Fact("on", (block, "table")), hints.get(a) in ("hover", "toppled")))
         for b in present:
             if a == b or not pair_in_split(split, a, b):
                 continue
-            near = np.linalg.norm(
-                world.object_position(f"{a} block")[:2] - world.object_position(f"{b} block")[:2]
-            )
-            candidates.append(("on", a, b, bool(near < 0.09)))
+            near = np.linalg.norm(world.object_position(block)[:2] - world.object_position(f"{b} block")[:2])
+            candidates.append(("on", Fact("on", (block, f"{b} block")), bool(near < 0.09)))
     yes: list[Question] = []
     no: list[Question] = []
     first: list[Question] = []
@@ -142,12 +129,12 @@ def label_questions(
         if question is not None:
             first.append(question)
     seen = {q.text.lower() for q in first}
-    for kind, a, b_name, hard in candidates:
-        text = _sentence(kind, a, b_name, capital=bool(rng.random() < 0.5))
+    for kind, fact, hard in candidates:
+        text = fact.sentence()
+        if rng.random() < 0.5:  # the planner writes both "The ..." and "the ..."
+            text = text[0].upper() + text[1:]
         if text.lower() in seen:
             continue
-        fact = parse_fact(text)
-        assert fact is not None, text
         label = evaluate(world, fact)
         (yes if label else no).append(Question(index, text, label, kind, hard and not label))
     half = per_scene // 2

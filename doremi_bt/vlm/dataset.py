@@ -87,10 +87,10 @@ class SceneSet:
     supports: np.ndarray
     questions: list[Question]
     config: DatasetConfig
-    sources: np.ndarray | None = None  # per image: "scene" (random layout) or "episode" (a loop frame)
+    sources: np.ndarray  # per image: "scene" (random layout) or "episode" (a loop frame)
 
     def source_of(self, scene: int) -> str:
-        return "scene" if self.sources is None else str(self.sources[scene])
+        return str(self.sources[scene])
 
     def save(self, path: str | Path) -> Path:
         out = Path(path)
@@ -105,7 +105,7 @@ class SceneSet:
             q_label=np.array([q.label for q in self.questions], dtype=bool),
             q_kind=np.array([q.kind for q in self.questions]),
             q_hard=np.array([q.hard for q in self.questions], dtype=bool),
-            sources=self.sources if self.sources is not None else np.full(len(self.images), "scene"),
+            sources=self.sources,
             config=np.array(json.dumps(asdict(self.config))),
         )
         return out
@@ -125,16 +125,13 @@ class SceneSet:
         for part in parts:
             questions += [replace(q, scene=q.scene + offset) for q in part.questions]
             offset += len(part.images)
-        sources = [
-            part.sources if part.sources is not None else np.full(len(part.images), "scene") for part in parts
-        ]
         return cls(
             np.concatenate([part.images for part in parts]),
             np.concatenate([part.masks for part in parts]),
             np.concatenate([part.supports for part in parts]),
             questions,
             parts[0].config,
-            np.concatenate(sources),
+            np.concatenate([part.sources for part in parts]),
         )
 
     @classmethod
@@ -167,8 +164,10 @@ class SceneSet:
                     strict=True,
                 )
             ]
-            sources = data["sources"] if "sources" in data.files else None
-            return cls(data["images"], data["masks"], data["supports"], questions, config, sources)
+            images = data["images"]
+            # sets written before loop frames existed hold random layouts only
+            sources = data["sources"] if "sources" in data.files else np.full(len(images), "scene")
+            return cls(images, data["masks"], data["supports"], questions, config, sources)
         except (KeyError, ValueError, TypeError, OSError) as error:
             raise ConfigError(
                 f"{str(source)!r} is not a scene set written by 'doremi-bt detector dataset': {error}"

@@ -69,6 +69,7 @@ def subset(scenes: SceneSet, pairs: int, rng: np.random.Generator) -> SceneSet:
         scenes.supports[scene_ids],
         questions,
         scenes.config,
+        scenes.sources[scene_ids],
     )
 
 
