@@ -86,6 +86,7 @@ class StepMonitor:
         self.last_query_s: float | None = None
         self.next_due_s: float | None = None  # [s] sim time of the next periodic query
         self.verdicts: dict[Constraint, Verdict] = {}
+        self.detector_confirmations = 1
 
     def bind(self, **kwargs: Any) -> None:
         detector = kwargs.get(self.detector_key)
@@ -96,6 +97,15 @@ class StepMonitor:
                 f"got {sorted(kwargs)}"
             )
         self.detector, self.clock = detector, clock
+        # A detector that misreads single frames may ask for agreeing "No" answers before a
+        # violation counts (``confirmations``, e.g. the bundled VLM's 3).
+        asked = getattr(detector, "confirmations", 1)
+        if not (isinstance(asked, int) and asked >= 1):
+            raise DoremiError(
+                f"detector {type(detector).__name__} asks for confirmations={asked!r}; "
+                "accepted: an integer >= 1"
+            )
+        self.detector_confirmations = asked
         self.world = kwargs.get("world")
         self.episode = kwargs.get("episode")
 
@@ -146,7 +156,8 @@ class ConstraintCondition(py_trees.behaviour.Behaviour):  # type: ignore[misc]
         self.monitor = monitor
         self.fact = parse_fact(constraint.text)
         # Consecutive "No" answers needed to call a violation: 1 is the paper; 2 rides out a noisy
-        # detector's single false negative at the cost of one more period of reaction time.
+        # detector's single false negative at the cost of one more period of reaction time. The
+        # detector may ask for more; a final check (the skill has just succeeded) takes one answer.
         self.confirmations = confirmations
         self.violation: Violation | None = None
         self._was_pending = False
@@ -191,8 +202,9 @@ class ConstraintCondition(py_trees.behaviour.Behaviour):  # type: ignore[misc]
         answered_s = self.monitor.last_query_s
         if answered_s is not None and answered_s not in self._noes:
             self._noes.append(answered_s)
-        if len(self._noes) < self.confirmations and not final:
-            self.feedback_message = f"unconfirmed ({len(self._noes)}/{self.confirmations}): {verdict}"
+        needed = max(self.confirmations, self.monitor.detector_confirmations)
+        if len(self._noes) < needed and not final:
+            self.feedback_message = f"unconfirmed ({len(self._noes)}/{needed}): {verdict}"
             return Status.RUNNING
         assert self.monitor.clock is not None
         self.violation = Violation(self.constraint.text, self.monitor.clock.now_s, self.monitor.step_label)

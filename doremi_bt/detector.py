@@ -33,7 +33,11 @@ class Verdict:
 
 @runtime_checkable
 class Detector(Protocol):
-    """Judges constraints on an observation (an image, a simulator state, ...)."""
+    """Judges constraints on an observation (an image, a simulator state, ...).
+
+    A detector may also carry ``confirmations`` (an int, default 1): how many consecutive "No"
+    answers a constraint condition needs before it calls a violation.
+    """
 
     def detect(self, observation: Any, constraints: Sequence[Constraint]) -> Sequence[Answer | Verdict]: ...
 

@@ -9,7 +9,7 @@ from doremi_bt.clock import ManualClock
 from doremi_bt.condition import ConstraintCondition, StepMonitor
 from doremi_bt.detector import Verdict, to_verdicts
 from doremi_bt.episode import Episode, EpisodeLimits
-from doremi_bt.errors import DetectorError
+from doremi_bt.errors import DetectorError, DoremiError
 from doremi_bt.facts import Fact
 from doremi_bt.plan import Constraint
 from doremi_bt.planner import ScriptedPlanner
@@ -235,6 +235,26 @@ def test_confirmations_ride_out_a_single_false_no(ticks):
     ticks(patient, 80)
     assert patient.success and patient.violations == []
     assert "unconfirmed" not in node(patient, "The robot is holding red block?", 2).feedback_message
+
+
+class PatientDetector(ScriptedDetector):
+    confirmations = 2  # as a VLM detector asks for with confirm=2
+
+
+def test_a_detector_can_ask_for_confirmations_but_a_final_check_takes_one_answer(ticks):
+    script = {"The robot is holding red block": [True] * 8 + [False]}
+    episode = make_symbolic_episode(TWO_STEPS, detector=PatientDetector(script))
+    ticks(episode, 80)
+    assert episode.success and episode.violations == []  # the single No at 1.2 s was ridden out
+    # The place ends with its block not on the brown block: one No when the skill finishes fails it.
+    slid = make_symbolic_episode(
+        TWO_STEPS, detector=PatientDetector({"the red block is on the brown block": [False] * 99})
+    )
+    ticks(slid, 80)
+    assert [v.constraint for v in slid.violations][:1] == ["the red block is on the brown block"]
+    assert slid.violations[0].t_s == pytest.approx(2.0)  # the place's last tick, not 2 periods later
+    with pytest.raises(DoremiError, match="confirmations=0"):
+        make_symbolic_episode(TWO_STEPS, detector=type("Bad", (ScriptedDetector,), {"confirmations": 0})())
 
 
 def test_confirmed_violations_are_reported_a_period_later(ticks):

@@ -333,20 +333,21 @@ def test_bundled_detector_reads_a_real_camera_frame() -> None:
     assert [v.satisfied for v in verdicts] == [False, False, True]
 
 
-def test_confirm_turns_a_held_constraint_no_only_after_agreeing_frames() -> None:
+def test_confirm_is_read_by_the_conditions_and_no_verdict_is_held_back() -> None:
     from doremi_bt.vlm.detector import ThresholdedDetector
 
     class Scripted:
         options = DetectorOptions(confirm=2)
 
         def __init__(self) -> None:
-            self.answers = iter([0.1, 0.9, 0.1, 0.9, 0.1, 0.1, 0.9])
+            self.answers = iter([0.9, 0.1, 0.1, 0.9])
 
         def detect(self, observation: object, constraints: object) -> list[float]:
             return [next(self.answers)]
 
     detector = ThresholdedDetector(Scripted())  # type: ignore[arg-type]
-    seen = [detector.detect(None, CONSTRAINTS[:1])[0].satisfied for _ in range(7)]
-    # a first No stands (nothing held yet); a Yes counts at once; a held Yes needs two Nos to turn
-    assert seen == [False, True, True, True, True, False, True]
+    assert detector.confirmations == 2  # what the conditions read (tests/test_condition.py)
+    # every frame's answer is reported as it is: a No right after a Yes is a No
+    seen = [detector.detect(None, CONSTRAINTS[:1])[0].satisfied for _ in range(4)]
+    assert seen == [True, False, False, True]
     assert DetectorOptions.parse("confirm=3,threads=1") == DetectorOptions(confirm=3, threads=1)

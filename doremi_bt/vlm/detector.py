@@ -27,7 +27,7 @@ BUNDLED_WEIGHTS = Path(__file__).parent / "weights"
 DTYPES = ("float32", "float16", "bfloat16")
 SUPPORTED_MODEL_TYPES = ("blip-2", "instructblip")
 REQUIRED_FILES = ("config.json", "preprocessor_config.json")
-BUNDLED_CONFIRM = 3  # --detector vlm: a held constraint turns No after 3 Nos (0.4 s more latency)
+BUNDLED_CONFIRM = 3  # --detector vlm: 3 agreeing Nos make a violation (0.4 s more reaction time)
 
 
 @dataclass(frozen=True)
@@ -38,7 +38,7 @@ class DetectorOptions:
     dtype: str = "float32"
     threshold: float = 0.5
     threads: int | None = None  # torch intra-op threads on CPU; None leaves torch's setting
-    confirm: int = 1  # consecutive "No" answers before a held constraint turns "No" (1: every frame)
+    confirm: int = 1  # consecutive "No" answers a condition needs to call a violation (1: the paper)
 
     def __post_init__(self) -> None:
         if self.dtype not in DTYPES:
@@ -253,31 +253,22 @@ class Blip2Detector:
 class ThresholdedDetector:
     """Turns a detector's probabilities into verdicts at its own threshold (not the default 0.5).
 
-    With ``confirm`` > 1 a constraint that held turns to "No" only after that many consecutive
-    "No" answers (per constraint text, for one episode): a single misread frame does not abort a
-    skill, at the cost of (confirm - 1) detector periods of reaction latency. A "Yes" counts at once,
-    so a constraint a skill has just achieved is not held back by the answers from before.
+    ``confirmations`` (the ``confirm`` option) is read by the constraint conditions: with N > 1 a
+    violation is called only after N consecutive "No" answers, so one misread frame does not abort
+    a skill that is going fine, at the cost of (N - 1) detector periods of reaction time. The
+    verdicts themselves are never held back: the check when a skill finishes takes the answer of
+    that frame (a block that slid off as the cup left is not reported stacked).
     """
 
     def __init__(self, inner: Blip2Detector) -> None:
         self.inner = inner
-        self.confirm = inner.options.confirm
-        self._state: dict[str, tuple[bool, int]] = {}  # text -> (reported verdict, opposing streak)
+        self.confirmations = inner.options.confirm
 
     def detect(self, observation: Any, constraints: Sequence[Constraint]) -> list[Any]:
         from doremi_bt.detector import Verdict
 
         threshold = self.inner.options.threshold
-        verdicts = []
-        for constraint, p in zip(constraints, self.inner.detect(observation, constraints), strict=True):
-            raw = p >= threshold
-            reported, streak = self._state.get(constraint.text, (raw, 0))
-            streak = streak + 1 if reported and not raw else 0
-            if raw or streak >= self.confirm:
-                reported, streak = raw, 0
-            self._state[constraint.text] = (reported, streak)
-            verdicts.append(Verdict(reported, p))
-        return verdicts
+        return [Verdict(p >= threshold, p) for p in self.inner.detect(observation, constraints)]
 
     def __repr__(self) -> str:
         return repr(self.inner)
