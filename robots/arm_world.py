@@ -93,6 +93,7 @@ DISTURBANCE_KINDS: tuple[str, ...] = ("drop", "push", "topple", "place_noise")
 CAMERA_EYE_M = (1.00, 0.0, 0.80)  # [m]
 CAMERA_TARGET_M = (0.50, 0.0, 0.03)  # [m]
 CAMERA_FOV_DEG = 46.0
+CAMERA_SIZE_PX = 128  # [px] the detector camera's default size: a 4 cm block spans ~8 px
 
 
 @dataclass(frozen=True)
@@ -102,7 +103,7 @@ class ArmWorldConfig:
     block_colors: tuple[str, ...] = ("brown", "red", "green")
     drop_prob_per_s: float = 0.0  # [1/s] chance per second that a held block falls, in [0, 1]
     place_noise_cm: float = 0.0  # [cm] largest place-target offset, in [0, 10]
-    camera_size_px: int = 96  # [px] square camera image, 16..512
+    camera_size_px: int = CAMERA_SIZE_PX  # [px] square camera image, 16..512
     ik: str = "pinocchio"  # IK back-end, one of IK_BACKENDS
     gui: bool = False  # pybullet GUI instead of DIRECT
     control_dt_s: float = 0.05  # [s] control period, a multiple of 1/240 s

@@ -11,7 +11,7 @@ from doremi_bt.detector import Detector
 from doremi_bt.errors import ConfigError
 from doremi_bt.task import Task
 from robots import predicates
-from robots.arm_world import BLOCK_COLORS, ArmWorld, ArmWorldConfig
+from robots.arm_world import BLOCK_COLORS, CAMERA_SIZE_PX, ArmWorld, ArmWorldConfig
 from robots.oracle import ArmOracle
 from skills.arm import ARM_SKILLS
 
@@ -90,7 +90,7 @@ class ArmStack(_ArmTask):
         drop_prob_per_s: float = 0.1,
         place_noise_cm: float = 2.0,
         ik: str = "pinocchio",
-        camera_size_px: int = 96,
+        camera_size_px: int = CAMERA_SIZE_PX,
         knock_at_s: float | None = None,
         knock_kind: str = "topple",
         drop_at_s: float | None = None,
@@ -122,7 +122,7 @@ class ArmPickPlace(_ArmTask):
         drop_prob_per_s: float = 0.0,
         place_noise_cm: float = 0.0,
         ik: str = "pinocchio",
-        camera_size_px: int = 96,
+        camera_size_px: int = CAMERA_SIZE_PX,
         knock_at_s: float | None = None,
         knock_kind: str = "push",
         drop_at_s: float | None = None,

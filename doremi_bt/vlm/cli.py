@@ -10,6 +10,8 @@ import argparse
 import time
 from typing import Any
 
+from doremi_bt.vlm.dataset import DEFAULT_IMAGE_SIZE_PX
+
 DEFAULT_TRAIN_SET = "out/vlm/train.npz"  # doremi-bt detector dataset writes here by default
 DEFAULT_HELDOUT_SET = "out/vlm/heldout.npz"
 
@@ -28,7 +30,7 @@ def add_commands(subparsers: Any) -> None:
         "--split", default="train", help="train | heldout (disjoint layouts and colour pairs)"
     )
     dataset.add_argument("--seed", type=int, default=0)
-    dataset.add_argument("--image-size-px", type=int, default=96)
+    dataset.add_argument("--image-size-px", type=int, default=DEFAULT_IMAGE_SIZE_PX)
     dataset.add_argument("--questions-per-scene", type=int, default=8)
 
     train = commands.add_parser("train", help="train the small BLIP-2 from scratch (staged)")
@@ -38,8 +40,8 @@ def add_commands(subparsers: Any) -> None:
     train.add_argument("--heldout-set", default=DEFAULT_HELDOUT_SET, help="evaluated at each checkpoint")
     train.add_argument("--out", default="out/vlm/model", help="model folder to write")
     train.add_argument("--seed", type=int, default=0)
-    train.add_argument("--vision-steps", type=int, default=4000)
-    train.add_argument("--language-steps", type=int, default=6000)
+    train.add_argument("--vision-steps", type=int, default=6000)
+    train.add_argument("--language-steps", type=int, default=5000)
     train.add_argument("--joint-steps", type=int, default=1000)
     train.add_argument("--batch-images", type=int, default=48)
     train.add_argument("--batch-questions", type=int, default=128)

@@ -35,6 +35,7 @@ SUPPORT_CLASSES: tuple[str, ...] = ("absent", "held", "table", "fixture", "other
 QUESTION_KINDS: tuple[str, ...] = ("holding", "on", "in_fixture", "on_table")
 OFF_CAMERA_M = (3.0, 0.0, 0.5)  # [m] behind the camera: where absent blocks wait
 SPLIT_SEED_OFFSET = {"train": 0, "heldout": 1_000_003}
+DEFAULT_IMAGE_SIZE_PX = 128  # the arm world's camera default (robots.arm_world.CAMERA_SIZE_PX)
 
 
 @dataclass(frozen=True)
@@ -44,7 +45,7 @@ class DatasetConfig:
     the arm tasks (with drops, place noise and knocks), so training sees the loop's own pictures."""
 
     scenes: int = 2000
-    image_size_px: int = 96
+    image_size_px: int = DEFAULT_IMAGE_SIZE_PX
     seed: int = 0
     split: str = "train"
     questions_per_scene: int = 8  # half yes, half no where the scene allows

@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from doremi_bt.errors import ConfigError
-from doremi_bt.vlm.dataset import COLORS
+from doremi_bt.vlm.dataset import COLORS, DEFAULT_IMAGE_SIZE_PX
 
 SPECIAL_TOKENS = ("<pad>", "<unk>", "<s>", "</s>", "<image>")
 QUESTION_WORDS = (
@@ -31,8 +31,8 @@ IMAGE_STD = (0.30, 0.30, 0.32)
 class SmallBlip2Spec:
     """Sizes of the small BLIP-2; defaults give ~1.3 M parameters (5.2 MB in float32)."""
 
-    image_size_px: int = 96
-    patch_size_px: int = 12  # an 8 x 8 grid of patches: a block spans one or two of them
+    image_size_px: int = DEFAULT_IMAGE_SIZE_PX
+    patch_size_px: int = 16  # an 8 x 8 grid of patches: a block spans one or two of them
     vision_hidden: int = 128
     vision_layers: int = 4
     qformer_hidden: int = 128

@@ -8,7 +8,15 @@ import numpy as np
 import pytest
 
 from doremi_bt.errors import ConfigError, UnknownNameError, WorldError
-from robots.arm_world import BLOCK_HALF_M, HOME_Q, ArmObservation, ArmWorld, ArmWorldConfig, Disturbance
+from robots.arm_world import (
+    BLOCK_HALF_M,
+    CAMERA_SIZE_PX,
+    HOME_Q,
+    ArmObservation,
+    ArmWorld,
+    ArmWorldConfig,
+    Disturbance,
+)
 from robots.motions import PickMotion
 
 
@@ -212,7 +220,7 @@ def test_step_rejects_bad_durations(world: ArmWorld) -> None:
 def test_camera_image_and_lazy_observation(world: ArmWorld) -> None:
     world.reset(np.random.default_rng(0))
     image = world.render_rgb()
-    assert image.shape == (96, 96, 3) and image.dtype == np.uint8
+    assert image.shape == (CAMERA_SIZE_PX, CAMERA_SIZE_PX, 3) and image.dtype == np.uint8
     assert image.std() > 5.0  # not a uniform frame
     obs = world.observe()
     assert isinstance(obs, ArmObservation) and obs.time_s == world.time_s
