@@ -10,7 +10,7 @@ from doremi_bt.facts import Fact
 from doremi_bt.skill import SkillLeaf, SkillRegistry
 from robots.motions import TABLE, Motion, PickMotion, PlaceMotion
 
-# [m] how far a held block must be off its support for the camera to tell held from resting (~5 px)
+# [m] how far a held block must be off its support for the camera to tell held from resting (~6 px)
 VISIBLE_CLEARANCE_M = 0.03
 _MOTION_STATUS = {"running": Status.RUNNING, "succeeded": Status.SUCCESS, "failed": Status.FAILURE}
 

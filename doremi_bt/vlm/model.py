@@ -29,7 +29,7 @@ IMAGE_STD = (0.30, 0.30, 0.32)
 
 @dataclass(frozen=True)
 class SmallBlip2Spec:
-    """Sizes of the small BLIP-2; defaults give ~1.3 M parameters (5.2 MB in float32)."""
+    """Sizes of the small BLIP-2; defaults give ~1.3 M parameters (5.3 MB in float32)."""
 
     image_size_px: int = DEFAULT_IMAGE_SIZE_PX
     patch_size_px: int = 16  # an 8 x 8 grid of patches: a block spans one or two of them
