@@ -18,7 +18,7 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
 from doremi_bt.plan import Constraint
 from doremi_bt.vlm.detector import BUNDLED_WEIGHTS, Blip2Detector, DetectorOptions
-from robots.arm_world import ArmWorld, ArmWorldConfig
+from robots.arm_world import CAMERA_SIZE_PX, ArmWorld, ArmWorldConfig
 
 CONSTRAINTS = (
     Constraint("The robot is holding green block"),
@@ -33,7 +33,7 @@ def main() -> None:
     parser.add_argument("--model", default=str(BUNDLED_WEIGHTS))
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--repeats", type=int, default=200)
-    parser.add_argument("--camera-size-px", type=int, default=ArmWorldConfig().camera_size_px)
+    parser.add_argument("--camera-size-px", type=int, default=CAMERA_SIZE_PX)
     args = parser.parse_args()
 
     detector = Blip2Detector(args.model, DetectorOptions(threads=args.threads))

@@ -263,6 +263,15 @@ def test_the_patch_grid_follows_the_image_size() -> None:
         SmallBlip2Spec.for_image_size(100)
 
 
+def test_the_default_image_size_is_the_arm_cameras() -> None:
+    # doremi_bt.vlm may not import the simulator, so the size is written twice: keep them equal
+    from doremi_bt.vlm.dataset import DEFAULT_IMAGE_SIZE_PX
+    from robots.arm_world import CAMERA_SIZE_PX
+
+    assert DEFAULT_IMAGE_SIZE_PX == CAMERA_SIZE_PX == SmallBlip2Spec().image_size_px
+    assert SmallBlip2Spec() == SmallBlip2Spec.for_image_size(CAMERA_SIZE_PX)
+
+
 def test_several_scene_sets_train_as_one(tiny_scenes: tuple[Path, Path], tmp_path: Path) -> None:
     train, heldout = (SceneSet.load(path) for path in tiny_scenes)
     both = SceneSet.load_many(f"{tiny_scenes[0]}, {tiny_scenes[1]}")
