@@ -26,6 +26,7 @@ from doremi_bt.vlm.detector import (  # noqa: E402
 )
 from doremi_bt.vlm.evaluate import Confusion, summarise  # noqa: E402
 from doremi_bt.vlm.model import SmallBlip2Spec, build_small_blip2, save_small_blip2  # noqa: E402
+from doremi_bt.vlm.pixels import needs_processor  # noqa: E402
 from doremi_bt.vlm.prompt import answer_token_ids, encode_questions, question_for  # noqa: E402
 
 TINY = SmallBlip2Spec(
@@ -110,6 +111,20 @@ def test_batched_answers_equal_one_at_a_time_and_the_plain_forward(tiny_folder: 
             ).logits[0, -1]
         log_odds = torch.logsumexp(logits[yes], 0) - torch.logsumexp(logits[no], 0)
         assert float(torch.sigmoid(log_odds)) == pytest.approx(expected, abs=1e-5)
+
+
+def test_frames_at_the_processors_size_skip_it_with_the_same_values(tiny_folder: Path) -> None:
+    detector = Blip2Detector(tiny_folder)
+    processor = detector.image_processor
+    at_size, other_size = _image(4), _image(4, size=48)
+    assert not needs_processor([at_size], processor)
+    assert needs_processor([other_size], processor) and needs_processor(
+        [at_size.astype(np.float32)], processor
+    )
+    for frame in (at_size, other_size):
+        expected = processor(images=[frame], return_tensors="pt")["pixel_values"]
+        torch.testing.assert_close(detector.pixel_values([frame]), expected)
+        assert detector.pixel_values([frame]).shape == (1, 3, 32, 32)
 
 
 def test_probability_follows_the_yes_and_no_logits(tiny_folder: Path) -> None:

@@ -21,6 +21,7 @@ import numpy as np
 
 from doremi_bt.errors import ConfigError, DetectorError
 from doremi_bt.plan import Constraint
+from doremi_bt.vlm.pixels import frames_to_pixel_values
 from doremi_bt.vlm.prompt import answer_token_ids, encode_questions, question_for
 
 BUNDLED_WEIGHTS = Path(__file__).parent / "weights"
@@ -200,8 +201,7 @@ class Blip2Detector:
             if not (isinstance(image, np.ndarray) and image.ndim == 3 and image.shape[2] == 3):
                 shape = getattr(image, "shape", None)
                 raise DetectorError(f"camera image has shape {shape}; expected (H, W, 3) uint8 RGB")
-        values = self.image_processor(images=list(images), return_tensors="pt")["pixel_values"]
-        return values.to(self.options.device, self.dtype)
+        return frames_to_pixel_values(images, self.image_processor).to(self.options.device, self.dtype)
 
     def probabilities(self, image: np.ndarray, questions: Sequence[str]) -> list[float]:
         """P(Yes) for each question about one image, in one batched pass."""

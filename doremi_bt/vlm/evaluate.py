@@ -97,8 +97,8 @@ def model_probabilities(
     import torch
 
     from doremi_bt.vlm.detector import score_questions
+    from doremi_bt.vlm.pixels import pixels_from_uint8
     from doremi_bt.vlm.prompt import answer_token_ids, encode_questions, question_for
-    from doremi_bt.vlm.train import pixels_from_uint8
 
     yes_no = answer_token_ids(tokenizer)
     config = model.config

@@ -28,6 +28,7 @@ import numpy as np
 from doremi_bt.errors import ConfigError
 from doremi_bt.vlm.dataset import COLORS, SUPPORT_CLASSES, SceneSet
 from doremi_bt.vlm.model import SmallBlip2Spec, build_small_blip2, save_small_blip2
+from doremi_bt.vlm.pixels import pixels_from_uint8
 from doremi_bt.vlm.prompt import answer_token_ids, encode_questions, question_for
 
 
@@ -78,16 +79,6 @@ class _Log:
             handle.write(line + "\n")
         if self.echo is not None:
             self.echo(line)
-
-
-def pixels_from_uint8(images: np.ndarray, image_processor: Any) -> Any:
-    """(N, H, W, 3) uint8 -> normalised (N, 3, H, W) float32, as the image processor does at this size."""
-    import torch
-
-    mean = torch.tensor(image_processor.image_mean).view(1, 3, 1, 1)
-    std = torch.tensor(image_processor.image_std).view(1, 3, 1, 1)
-    values = torch.from_numpy(np.ascontiguousarray(images)).permute(0, 3, 1, 2).float() / 255.0
-    return (values - mean) / std
 
 
 def _adamw(parameters: list[Any], lr: float) -> Any:

@@ -1,0 +1,46 @@
+"""Camera frames to a BLIP image processor's ``pixel_values``, without PIL where no resize is due.
+
+Training normalises its uint8 scenes directly (``pixels_from_uint8``). The detector does the same
+for frames already at the processor's size, which gives the processor's own values (no resize,
+rescale by 1/255, normalise) at a sixth of its cost; any other frame goes through the processor.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+
+def pixels_from_uint8(images: np.ndarray, image_processor: Any) -> Any:
+    """(N, H, W, 3) uint8 -> normalised (N, 3, H, W) float32, as the image processor does at this size."""
+    import torch
+
+    mean = torch.tensor(image_processor.image_mean).view(1, 3, 1, 1)
+    std = torch.tensor(image_processor.image_std).view(1, 3, 1, 1)
+    values = torch.from_numpy(np.ascontiguousarray(images)).permute(0, 3, 1, 2).float() / 255.0
+    return (values - mean) / std
+
+
+def needs_processor(images: Sequence[np.ndarray], image_processor: Any) -> bool:
+    """Whether the processor would do more to these frames than rescale and normalise them."""
+    size = getattr(image_processor, "size", None)
+    height = getattr(size, "height", None) if size is not None else None
+    width = getattr(size, "width", None) if size is not None else None
+    plain = (
+        height is not None
+        and getattr(image_processor, "do_rescale", False)
+        and abs(float(getattr(image_processor, "rescale_factor", 0.0)) - 1 / 255) < 1e-12
+        and getattr(image_processor, "do_normalize", False)
+        and not getattr(image_processor, "do_center_crop", False)
+        and not getattr(image_processor, "do_pad", False)
+    )
+    return not plain or any(image.dtype != np.uint8 or image.shape[:2] != (height, width) for image in images)
+
+
+def frames_to_pixel_values(images: Sequence[np.ndarray], image_processor: Any) -> Any:
+    """``pixel_values`` for (H, W, 3) RGB frames, as ``image_processor(images=...)`` returns them."""
+    if needs_processor(images, image_processor):
+        return image_processor(images=list(images), return_tensors="pt")["pixel_values"]
+    return pixels_from_uint8(np.stack(images), image_processor)
