@@ -40,7 +40,7 @@ def add_commands(subparsers: Any) -> None:
     train.add_argument("--heldout-set", default=DEFAULT_HELDOUT_SET, help="evaluated at each checkpoint")
     train.add_argument("--out", default="out/vlm/model", help="model folder to write")
     train.add_argument("--seed", type=int, default=0)
-    train.add_argument("--vision-steps", type=int, default=6000)
+    train.add_argument("--vision-steps", type=int, default=12000)
     train.add_argument("--language-steps", type=int, default=5000)
     train.add_argument("--joint-steps", type=int, default=1000)
     train.add_argument("--batch-images", type=int, default=48)
