@@ -303,6 +303,21 @@ def test_several_scene_sets_train_as_one(tiny_scenes: tuple[Path, Path], tmp_pat
         SceneSet.load_many(" , ")
 
 
+def test_the_train_command_defaults_are_the_train_configs() -> None:
+    import argparse
+
+    from doremi_bt.vlm.cli import add_commands
+    from doremi_bt.vlm.train import TrainConfig
+
+    parser = argparse.ArgumentParser()
+    add_commands(parser.add_subparsers())
+    args = vars(parser.parse_args(["detector", "train"]))
+    recipe = TrainConfig(train_set="a.npz", out_dir="m")
+    for name in ("vision_steps", "language_steps", "joint_steps", "batch_images", "vision_lr", "joint_lr"):
+        assert args[name] == getattr(recipe, name)
+    assert recipe.vision_steps == 12000  # the bundled weights' recipe (docs/vlm.md)
+
+
 def test_scene_set_load_rejects_a_missing_file(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="detector dataset"):
         SceneSet.load(tmp_path / "none.npz")

@@ -8,12 +8,15 @@ from __future__ import annotations
 
 import argparse
 import time
+from dataclasses import fields
 from typing import Any
 
 from doremi_bt.vlm.dataset import DEFAULT_IMAGE_SIZE_PX
+from doremi_bt.vlm.train import TrainConfig  # numpy only: torch is imported when training starts
 
 DEFAULT_TRAIN_SET = "out/vlm/train.npz"  # doremi-bt detector dataset writes here by default
 DEFAULT_HELDOUT_SET = "out/vlm/heldout.npz"
+TRAIN_DEFAULTS = {field.name: field.default for field in fields(TrainConfig)}  # one recipe: CLI = API
 
 
 def add_commands(subparsers: Any) -> None:
@@ -40,15 +43,17 @@ def add_commands(subparsers: Any) -> None:
     train.add_argument("--heldout-set", default=DEFAULT_HELDOUT_SET, help="evaluated at each checkpoint")
     train.add_argument("--out", default="out/vlm/model", help="model folder to write")
     train.add_argument("--seed", type=int, default=0)
-    train.add_argument("--vision-steps", type=int, default=12000)
-    train.add_argument("--language-steps", type=int, default=5000)
-    train.add_argument("--joint-steps", type=int, default=1000)
-    train.add_argument("--batch-images", type=int, default=48)
-    train.add_argument("--batch-questions", type=int, default=128)
-    train.add_argument("--threads", type=int, default=1, help="torch threads (the machine is shared)")
-    train.add_argument("--vision-lr", type=float, default=1e-3)
-    train.add_argument("--language-lr", type=float, default=1e-3)
-    train.add_argument("--joint-lr", type=float, default=1e-4)
+    train.add_argument("--vision-steps", type=int, default=TRAIN_DEFAULTS["vision_steps"])
+    train.add_argument("--language-steps", type=int, default=TRAIN_DEFAULTS["language_steps"])
+    train.add_argument("--joint-steps", type=int, default=TRAIN_DEFAULTS["joint_steps"])
+    train.add_argument("--batch-images", type=int, default=TRAIN_DEFAULTS["batch_images"])
+    train.add_argument("--batch-questions", type=int, default=TRAIN_DEFAULTS["batch_questions"])
+    train.add_argument(
+        "--threads", type=int, default=TRAIN_DEFAULTS["threads"], help="torch threads (the machine is shared)"
+    )
+    train.add_argument("--vision-lr", type=float, default=TRAIN_DEFAULTS["vision_lr"])
+    train.add_argument("--language-lr", type=float, default=TRAIN_DEFAULTS["language_lr"])
+    train.add_argument("--joint-lr", type=float, default=TRAIN_DEFAULTS["joint_lr"])
     train.add_argument(
         "--vision-from", default=None, help="take the vision tower from this model folder and skip stage 1"
     )
@@ -101,7 +106,7 @@ def _dataset(args: argparse.Namespace) -> int:
 
 
 def _train(args: argparse.Namespace) -> int:
-    from doremi_bt.vlm.train import TrainConfig, train
+    from doremi_bt.vlm.train import train
 
     config = TrainConfig(
         train_set=args.train_set,

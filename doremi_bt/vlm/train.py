@@ -40,10 +40,10 @@ class TrainConfig:
     out_dir: str
     heldout_set: str | None = None
     seed: int = 0
-    vision_steps: int = 3000
-    language_steps: int = 3000
+    vision_steps: int = 12000  # stage 1 was still improving at 6000 (92.2% -> 94.2% support accuracy)
+    language_steps: int = 5000
     joint_steps: int = 1000
-    batch_images: int = 64
+    batch_images: int = 48
     batch_questions: int = 128
     vision_lr: float = 1e-3
     language_lr: float = 1e-3
