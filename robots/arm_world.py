@@ -191,6 +191,7 @@ class ArmWorld(PybulletWorld):
         self._joints = list(range(6))
         self._sub_count = 0  # physics steps since reset
         self._step_index = 0  # control steps since reset
+        self._tool_pose: Pose | None = None  # measured once per physics state (several askers a tick)
         self._suction_on = False
         self._held: str | None = None
         self._constraint: int | None = None
@@ -284,6 +285,7 @@ class ArmWorld(PybulletWorld):
         self._qd_target = np.zeros(6)
         self._sub_count = 0
         self._step_index = 0
+        self._tool_pose = None
         self._suction_on = False
         self._held = None
         self._constraint = None
@@ -381,6 +383,7 @@ class ArmWorld(PybulletWorld):
             self._drops.pop(0)
             if self._held is not None:
                 self._drop_held()
+        self._tool_pose = None
         for _ in range(n_sub):
             while self._knocks and self._knocks[0].at_s <= self.time_s + 1e-9:
                 self._fire(self._knocks.pop(0), rng)
@@ -420,6 +423,7 @@ class ArmWorld(PybulletWorld):
         q = np.clip(q, self.ik.lower, self.ik.upper)
         for j, value in zip(self._joints, q, strict=True):
             p.resetJointState(self._robot, j, float(value), 0.0, physicsClientId=self._cid)
+        self._tool_pose = None
         self.set_arm_targets(q)
 
     def hold_arm(self) -> None:
@@ -431,12 +435,14 @@ class ArmWorld(PybulletWorld):
         return self._q_target.copy()
 
     def tool_pose(self) -> Pose:
-        """Measured pose of the suction tip."""
+        """Measured pose of the suction tip (read-only arrays)."""
         self._require_reset()
-        state = p.getLinkState(
-            self._robot, self._tip, computeForwardKinematics=True, physicsClientId=self._cid
-        )
-        return Pose(np.array(state[4]), np.array(state[5]))
+        if self._tool_pose is None:
+            state = p.getLinkState(
+                self._robot, self._tip, computeForwardKinematics=True, physicsClientId=self._cid
+            )
+            self._tool_pose = Pose(np.array(state[4]), np.array(state[5]))
+        return self._tool_pose
 
     # ------------------------------------------------------------------ suction
     @property

@@ -76,8 +76,6 @@ class Motion:
         self._segment: _Segment | None = None
         self._phase_start_s = 0.0
         self._halted = False
-        self._tool_z = 0.0  # [m] the tip's height measured at sim time _tool_z_at
-        self._tool_z_at: float | None = None
 
     def __repr__(self) -> str:
         return (
@@ -109,16 +107,8 @@ class Motion:
         raise NotImplementedError
 
     def _tool_rise_m(self, since_z: float | None) -> float:
-        """How far the tool tip is above the height ``since_z`` (0 while that is not yet known).
-
-        The skill's conditions ask this several times per tick, between physics steps: the tip's
-        height is measured once per sim instant."""
-        if since_z is None:
-            return 0.0
-        now = self.world.time_s
-        if self._tool_z_at != now:
-            self._tool_z, self._tool_z_at = float(self.world.tool_pose().position[2]), now
-        return self._tool_z - since_z
+        """How far the tool tip is above the height ``since_z`` (0 while that is not yet known)."""
+        return 0.0 if since_z is None else float(self.world.tool_pose().position[2] - since_z)
 
     def _set_phase(self, phase: str, message: str) -> None:
         self.phase = phase

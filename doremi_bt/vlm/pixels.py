@@ -26,8 +26,7 @@ def pixels_from_uint8(images: np.ndarray, image_processor: Any) -> Any:
 def needs_processor(images: Sequence[np.ndarray], image_processor: Any) -> bool:
     """Whether the processor would do more to these frames than rescale and normalise them."""
     size = getattr(image_processor, "size", None)
-    height = getattr(size, "height", None) if size is not None else None
-    width = getattr(size, "width", None) if size is not None else None
+    height, width = getattr(size, "height", None), getattr(size, "width", None)
     plain = (
         height is not None
         and getattr(image_processor, "do_rescale", False)

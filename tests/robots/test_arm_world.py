@@ -238,3 +238,18 @@ def test_camera_size_follows_the_config() -> None:
         w.reset(np.random.default_rng(0))
         assert w.render_rgb().shape == (32, 32, 3)
         assert w.object_names() == ("blue block", "fixture")
+
+
+def test_tool_pose_is_measured_anew_after_every_change_of_the_arm(world: ArmWorld) -> None:
+    world.reset(np.random.default_rng(0))
+    home = world.tool_pose()
+    assert world.tool_pose() is home  # asked twice at one instant: measured once
+    world.set_arm_joint_positions(HOME_Q + np.array([0.3, 0.0, 0.0, 0.0, 0.0, 0.0]))
+    turned = world.tool_pose()
+    assert np.linalg.norm(turned.position - home.position) > 0.05
+    world.set_arm_targets(HOME_Q)
+    for _ in range(10):
+        world.step()
+    assert np.linalg.norm(world.tool_pose().position - turned.position) > 0.01
+    world.reset(np.random.default_rng(0))
+    np.testing.assert_allclose(world.tool_pose().position, home.position, atol=1e-9)
