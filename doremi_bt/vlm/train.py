@@ -401,9 +401,7 @@ def _load_weights(model: Any, folder: str, prefix: str) -> None:
 
     path = Path(folder) / "model.safetensors"
     if not path.is_file():
-        raise ConfigError(
-            f"vision_from={folder!r} has no model.safetensors; accepted: a model folder from train"
-        )
+        raise ConfigError(f"{folder!r} has no model.safetensors; accepted: a model folder from train")
     weights = load_file(str(path))
     part = {k[len(prefix) :]: v for k, v in weights.items() if k.startswith(prefix)}
     target = model.vision_model if prefix else model
