@@ -318,6 +318,17 @@ def test_the_train_command_defaults_are_the_train_configs() -> None:
     assert recipe.vision_steps == 12000  # the bundled weights' recipe (docs/vlm.md)
 
 
+@pytest.mark.parametrize(
+    ("field", "value", "accepted"),
+    [("vision_steps", -1, "integer >= 0"), ("language_lr", -1e-3, "number > 0"), ("joint_lr", 0.0, "> 0")],
+)
+def test_bad_train_config_values_name_what_is_accepted(field: str, value: float, accepted: str) -> None:
+    from doremi_bt.vlm.train import TrainConfig
+
+    with pytest.raises(ConfigError, match=f"{field}=.*accepted: .*{accepted}"):
+        TrainConfig(train_set="a.npz", out_dir="m", **{field: value})
+
+
 def test_scene_set_load_rejects_a_missing_file(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="detector dataset"):
         SceneSet.load(tmp_path / "none.npz")

@@ -61,6 +61,10 @@ class TrainConfig:
                 raise ConfigError(f"{name}={getattr(self, name)!r}; accepted: an integer >= 0")
         if not isinstance(self.shift_px, int) or not 0 <= self.shift_px <= 8:
             raise ConfigError(f"shift_px={self.shift_px!r}; accepted: an integer 0..8")
+        for name in ("vision_lr", "language_lr", "joint_lr"):
+            value = getattr(self, name)
+            if not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:
+                raise ConfigError(f"{name}={value!r}; accepted: a number > 0")
         for name in ("batch_images", "batch_questions", "threads", "log_every", "checkpoint_every"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name}={getattr(self, name)!r}; accepted: an integer >= 1")
