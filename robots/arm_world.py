@@ -383,7 +383,6 @@ class ArmWorld(PybulletWorld):
             self._drops.pop(0)
             if self._held is not None:
                 self._drop_held()
-        self._tool_pose = None
         for _ in range(n_sub):
             while self._knocks and self._knocks[0].at_s <= self.time_s + 1e-9:
                 self._fire(self._knocks.pop(0), rng)
@@ -391,6 +390,7 @@ class ArmWorld(PybulletWorld):
             self._sub_count += 1
             if self._suction_on and self._held is None:
                 self._try_attach()
+        self._tool_pose = None  # after the sub-steps: nothing measured mid-step outlives them
         self._step_index += 1
 
     # ------------------------------------------------------------------ arm
@@ -435,7 +435,7 @@ class ArmWorld(PybulletWorld):
         return self._q_target.copy()
 
     def tool_pose(self) -> Pose:
-        """Measured pose of the suction tip (read-only arrays)."""
+        """Measured pose of the suction tip (a Pose: read-only arrays, safe to share)."""
         self._require_reset()
         if self._tool_pose is None:
             state = p.getLinkState(

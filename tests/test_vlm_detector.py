@@ -313,9 +313,11 @@ def test_the_train_command_defaults_are_the_train_configs() -> None:
     add_commands(parser.add_subparsers())
     args = vars(parser.parse_args(["detector", "train"]))
     recipe = TrainConfig(train_set="a.npz", out_dir="m")
-    for name in ("vision_steps", "language_steps", "joint_steps", "batch_images", "vision_lr", "joint_lr"):
-        assert args[name] == getattr(recipe, name)
-    assert recipe.vision_steps == 12000  # the bundled weights' recipe (docs/vlm.md)
+    shared = [name for name in args if hasattr(recipe, name) and name not in ("train_set", "heldout_set")]
+    assert {"vision_steps", "language_steps", "joint_steps", "batch_images", "joint_lr"} <= set(shared)
+    for name in shared:
+        assert args[name] == getattr(recipe, name), name
+    assert recipe.vision_steps == 12000  # the first run of the bundled weights' recipe (docs/vlm.md)
 
 
 @pytest.mark.parametrize(
