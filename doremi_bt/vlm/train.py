@@ -281,13 +281,15 @@ def _train_language(
     for parameter in model.vision_model.parameters():
         parameter.requires_grad_(False)
     with torch.no_grad():  # the frozen tower's features, once for the whole set
+        # Each chunk is halved as it comes: float32 chunks of a 168k-image set need 5.6 GB more.
         chunks = [
             model.vision_model(
                 pixel_values=pixels_from_uint8(scenes.images[i : i + 256], processor)
-            ).last_hidden_state
+            ).last_hidden_state.half()
             for i in range(0, len(scenes.images), 256)
         ]
-        cache = torch.cat(chunks).half()
+        cache = torch.cat(chunks)
+        del chunks
     log(f"cached vision features {tuple(cache.shape)}")
     query_head = _query_support_head(model, config.seed)
     supports = torch.from_numpy(scenes.supports)
