@@ -2,7 +2,7 @@
 
 The frame is rendered once (rendering is the world's cost, not the detector's); each repeat runs
 the detector's whole path — image preprocessing, one vision pass, one batched language-model pass,
-Yes/No scoring. Run: .venv/bin/python benchmarks/bench_vlm.py [--model DIR] [--threads 1]
+Yes/No scoring. Run: .venv/bin/python benchmarks/bench_vlm.py [--model DIR] [--threads 1] [--views 2]
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import numpy as np
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
 from doremi_bt.plan import Constraint
-from doremi_bt.vlm.detector import BUNDLED_WEIGHTS, Blip2Detector, DetectorOptions
+from doremi_bt.vlm.detector import BUNDLED_VIEWS, BUNDLED_WEIGHTS, Blip2Detector, DetectorOptions
 from robots.arm_world import CAMERA_SIZE_PX, ArmWorld, ArmWorldConfig
 
 CONSTRAINTS = (
@@ -34,9 +34,14 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--repeats", type=int, default=200)
     parser.add_argument("--camera-size-px", type=int, default=CAMERA_SIZE_PX)
+    parser.add_argument(
+        "--views", type=int, default=None, help="default: as --detector vlm for the bundled weights, else 1"
+    )
     args = parser.parse_args()
 
-    detector = Blip2Detector(args.model, DetectorOptions(threads=args.threads))
+    bundled = args.model == str(BUNDLED_WEIGHTS)
+    views = args.views if args.views is not None else BUNDLED_VIEWS if bundled else 1
+    detector = Blip2Detector(args.model, DetectorOptions(threads=args.threads, views=views))
     with ArmWorld(ArmWorldConfig(camera_size_px=args.camera_size_px)) as world:
         world.reset(np.random.default_rng(0))
         frame = world.render_rgb()
@@ -52,7 +57,8 @@ def main() -> None:
     p90 = times_ms[int(0.9 * len(times_ms)) - 1]
     print(
         f"{args.model}: batch of {len(CONSTRAINTS)} constraints on a {args.camera_size_px} px frame, "
-        f"{args.threads} thread(s): median {median:.2f} ms, p90 {p90:.2f} ms, min {times_ms[0]:.2f} ms "
+        f"{args.threads} thread(s), {views} view(s): median {median:.2f} ms, p90 {p90:.2f} ms, "
+        f"min {times_ms[0]:.2f} ms "
         f"over {args.repeats} calls "
         f"(target <= {TARGET_MS:.0f} ms: {'met' if median <= TARGET_MS else 'missed'})"
     )

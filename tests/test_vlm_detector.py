@@ -23,10 +23,11 @@ from doremi_bt.vlm.detector import (  # noqa: E402
     Blip2Detector,
     DetectorOptions,
     make_blip2_detector,
+    score_questions,
 )
 from doremi_bt.vlm.evaluate import Confusion, summarise  # noqa: E402
 from doremi_bt.vlm.model import SmallBlip2Spec, build_small_blip2, save_small_blip2  # noqa: E402
-from doremi_bt.vlm.pixels import needs_processor  # noqa: E402
+from doremi_bt.vlm.pixels import needs_processor, shifted_views  # noqa: E402
 from doremi_bt.vlm.prompt import answer_token_ids, encode_questions, question_for  # noqa: E402
 
 TINY = SmallBlip2Spec(
@@ -125,6 +126,44 @@ def test_frames_at_the_processors_size_skip_it_with_the_same_values(tiny_folder:
         expected = processor(images=[frame], return_tensors="pt")["pixel_values"]
         torch.testing.assert_close(detector.pixel_values([frame]), expected)
         assert detector.pixel_values([frame]).shape == (1, 3, 32, 32)
+
+
+def test_two_views_move_the_frame_both_ways_along_the_diagonal() -> None:
+    frame = np.zeros((1, 16, 16, 3), dtype=np.uint8)
+    frame[0, 8, 5] = 255
+    assert shifted_views(frame, 1) is frame
+    views = shifted_views(frame, 2)
+    assert views.shape == (2, 16, 16, 3)
+    assert [tuple(np.argwhere(view[..., 0])[0]) for view in views] == [(10, 7), (6, 3)]
+    with pytest.raises(ValueError, match="accepted: 1 or 2"):
+        shifted_views(frame, 3)
+
+
+def test_two_views_average_the_image_features_before_one_language_pass(tiny_folder: Path) -> None:
+    one, two = (Blip2Detector(tiny_folder, DetectorOptions(views=n)) for n in (1, 2))
+    image = _image(6)
+    questions = [question_for(c.text) for c in CONSTRAINTS]
+    ids, mask = encode_questions(one.tokenizer, questions, 4, one.image_token_id, one.pad_token_id)
+    moved = one.pixel_values(list(shifted_views(image[None], 2)))
+    with torch.no_grad():
+        pooled = one.model.get_image_features(pixel_values=moved, return_dict=True).pooler_output
+        features = type(one.model.get_image_features(pixel_values=moved, return_dict=True))(
+            pooler_output=pooled.mean(0, keepdim=True), vision_outputs=None, qformer_outputs=None
+        )
+        log_odds = score_questions(
+            one.model,
+            features,
+            torch.zeros(3, dtype=torch.long),
+            torch.tensor(ids),
+            torch.tensor(mask),
+            one.yes_ids,
+            one.no_ids,
+        )
+    np.testing.assert_allclose(two.probabilities(image, questions), torch.sigmoid(log_odds), atol=1e-6)
+    assert not np.allclose(two.probabilities(image, questions), one.probabilities(image, questions))
+    assert DetectorOptions.parse("views=2").views == 2
+    with pytest.raises(ConfigError, match="views=3; accepted: 1 or 2"):
+        DetectorOptions(views=3)
 
 
 def test_probability_follows_the_yes_and_no_logits(tiny_folder: Path) -> None:
@@ -372,10 +411,11 @@ def test_a_few_training_steps_write_a_loadable_detector(
 
 @pytest.mark.skipif(not (BUNDLED_WEIGHTS / "config.json").is_file(), reason="no bundled weights")
 def test_bundled_detector_reads_a_real_camera_frame() -> None:
-    from doremi_bt.vlm.detector import make_bundled_detector
+    from doremi_bt.vlm.detector import BUNDLED_VIEWS, make_bundled_detector
     from robots.arm_world import ArmWorld, ArmWorldConfig
 
     detector = make_bundled_detector("")
+    assert detector.inner.options.views == BUNDLED_VIEWS == 2
     with ArmWorld(ArmWorldConfig(block_colors=("brown", "red", "green"))) as world:
         world.reset(np.random.default_rng(0))
         verdicts = detector.detect(

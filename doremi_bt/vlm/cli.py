@@ -66,6 +66,12 @@ def add_commands(subparsers: Any) -> None:
     evaluate.add_argument("--scenes", default=DEFAULT_HELDOUT_SET)
     evaluate.add_argument("--threshold", type=float, default=0.5)
     evaluate.add_argument("--threads", type=int, default=1)
+    evaluate.add_argument(
+        "--views",
+        type=int,
+        default=None,
+        help="1 or 2, as the detector option (default: 2 for the bundled weights, as --detector vlm; else 1)",
+    )
 
     finetune = commands.add_parser("finetune", help="LoRA-adapt a detector to a new scene set (peft)")
     finetune.add_argument("--model", default=None, help="checkpoint folder (default: the bundled weights)")
@@ -140,17 +146,22 @@ def _eval(args: argparse.Namespace) -> int:
     from transformers import AutoImageProcessor, AutoTokenizer, Blip2ForConditionalGeneration
 
     from doremi_bt.vlm.dataset import SceneSet
-    from doremi_bt.vlm.detector import check_model_folder
+    from doremi_bt.vlm.detector import BUNDLED_VIEWS, DetectorOptions, check_model_folder
     from doremi_bt.vlm.evaluate import evaluate_model
 
+    views = args.views if args.views is not None else 1 if args.model else BUNDLED_VIEWS
+    DetectorOptions(views=views)  # the detector's check: a clear error before anything loads
     torch.set_num_threads(args.threads)
     folder = check_model_folder(_model_dir(args.model))
     scenes = SceneSet.load(args.scenes)
     model = Blip2ForConditionalGeneration.from_pretrained(folder, local_files_only=True)
     tokenizer = AutoTokenizer.from_pretrained(folder, local_files_only=True)
     processor = AutoImageProcessor.from_pretrained(folder, local_files_only=True)
-    result = evaluate_model(model, tokenizer, processor, scenes, args.threshold)
-    print(f"{folder} on {args.scenes} (threshold {args.threshold}); positive = the constraint holds")
+    result = evaluate_model(model, tokenizer, processor, scenes, args.threshold, views)
+    print(
+        f"{folder} on {args.scenes} (threshold {args.threshold}, views {views}); "
+        "positive = the constraint holds"
+    )
     print(result.table())
     return 0
 

@@ -21,7 +21,7 @@ import numpy as np
 
 from doremi_bt.errors import ConfigError, DetectorError
 from doremi_bt.plan import Constraint
-from doremi_bt.vlm.pixels import frames_to_pixel_values
+from doremi_bt.vlm.pixels import VIEW_OFFSETS_PX, frames_to_pixel_values, shifted_views
 from doremi_bt.vlm.prompt import answer_token_ids, encode_questions, question_for
 
 BUNDLED_WEIGHTS = Path(__file__).parent / "weights"
@@ -29,17 +29,23 @@ DTYPES = ("float32", "float16", "bfloat16")
 SUPPORTED_MODEL_TYPES = ("blip-2", "instructblip")
 REQUIRED_FILES = ("config.json", "preprocessor_config.json")
 BUNDLED_CONFIRM = 3  # --detector vlm: 3 agreeing Nos make a violation (0.4 s more reaction time)
+BUNDLED_VIEWS = 2  # --detector vlm: +0.5 points held out for ~1.5 ms a call (docs/vlm.md)
+VIEW_CHOICES = (1, len(VIEW_OFFSETS_PX))
 
 
 @dataclass(frozen=True)
 class DetectorOptions:
-    """How to run a checkpoint: device ("cpu", "cuda", "cuda:1"), dtype, and the Yes threshold."""
+    """How to run a checkpoint: device ("cpu", "cuda", "cuda:1"), dtype, and the Yes threshold.
+
+    ``views=2`` reads each frame twice, moved 2 px down-right and up-left, and averages the two
+    Q-Former outputs before the one language-model pass (BLIP-2 checkpoints only)."""
 
     device: str = "cpu"
     dtype: str = "float32"
     threshold: float = 0.5
     threads: int | None = None  # torch intra-op threads on CPU; None leaves torch's setting
     confirm: int = 1  # consecutive "No" answers a condition needs to call a violation (1: the paper)
+    views: int = 1  # shifted copies of the frame whose image features are averaged (1: the frame only)
 
     def __post_init__(self) -> None:
         if self.dtype not in DTYPES:
@@ -52,6 +58,8 @@ class DetectorOptions:
             raise ConfigError(f"threads={self.threads!r}; accepted: an integer >= 1")
         if not isinstance(self.confirm, int) or self.confirm < 1:
             raise ConfigError(f"confirm={self.confirm!r}; accepted: an integer >= 1")
+        if self.views not in VIEW_CHOICES:
+            raise ConfigError(f"views={self.views!r}; accepted: {' or '.join(map(str, VIEW_CHOICES))}")
 
     @classmethod
     def parse(cls, text: str) -> DetectorOptions:
@@ -60,10 +68,10 @@ class DetectorOptions:
         for part in filter(None, (p.strip() for p in text.split(","))):
             key, sep, value = part.partition("=")
             key = key.strip()
-            if not sep or key not in ("device", "dtype", "threshold", "threads", "confirm"):
+            if not sep or key not in ("device", "dtype", "threshold", "threads", "confirm", "views"):
                 raise ConfigError(
                     f"detector option {part!r}; accepted: device=cpu|cuda[:N], dtype={'|'.join(DTYPES)}, "
-                    "threshold=P, threads=N, confirm=N"
+                    "threshold=P, threads=N, confirm=N, views=1|2"
                 )
             try:
                 text_valued = key in ("device", "dtype")
@@ -142,6 +150,21 @@ def score_questions(
     return yes - no
 
 
+def _check_frame(image: Any) -> None:
+    if not (isinstance(image, np.ndarray) and image.ndim == 3 and image.shape[2] == 3):
+        shape = getattr(image, "shape", None)
+        raise DetectorError(f"camera image has shape {shape}; expected (H, W, 3) uint8 RGB")
+
+
+def mean_over_views(image_features: Any, views: int) -> Any:
+    """BLIP-2 image features of ``views * N`` view-major frames -> those of the N frames, averaged."""
+    if views == 1:
+        return image_features
+    pooled = image_features.pooler_output
+    mean = pooled.view(views, pooled.shape[0] // views, *pooled.shape[1:]).mean(0)
+    return type(image_features)(pooler_output=mean, vision_outputs=None, qformer_outputs=None)
+
+
 class Blip2Detector:
     """Scores each constraint Yes vs No with a local BLIP-2/InstructBLIP checkpoint."""
 
@@ -195,12 +218,15 @@ class Blip2Detector:
         pad = self.tokenizer.pad_token_id
         self.pad_token_id = int(pad if pad is not None else self.tokenizer.eos_token_id)
         self.yes_ids, self.no_ids = answer_token_ids(self.tokenizer)
+        if self.instruct and self.options.views != 1:
+            raise DetectorError(
+                f"views={self.options.views} averages image features, which InstructBLIP conditions on "
+                "the question; accepted for InstructBLIP: views=1"
+            )
 
     def pixel_values(self, images: Sequence[np.ndarray]) -> Any:
         for image in images:
-            if not (isinstance(image, np.ndarray) and image.ndim == 3 and image.shape[2] == 3):
-                shape = getattr(image, "shape", None)
-                raise DetectorError(f"camera image has shape {shape}; expected (H, W, 3) uint8 RGB")
+            _check_frame(image)
         return frames_to_pixel_values(images, self.image_processor).to(self.options.device, self.dtype)
 
     def probabilities(self, image: np.ndarray, questions: Sequence[str]) -> list[float]:
@@ -209,7 +235,8 @@ class Blip2Detector:
 
         if not questions:
             return []
-        pixels = self.pixel_values([image])
+        _check_frame(image)
+        pixels = self.pixel_values(list(shifted_views(image[None], self.options.views)))
         input_ids, attention = encode_questions(
             self.tokenizer, questions, self.num_query_tokens, self.image_token_id, self.pad_token_id
         )
@@ -229,7 +256,9 @@ class Blip2Detector:
                     self.model, None, None, ids, mask, self.yes_ids, self.no_ids, qformer_inputs, rows
                 )
             else:
-                features = self.model.get_image_features(pixel_values=pixels, return_dict=True)
+                features = mean_over_views(
+                    self.model.get_image_features(pixel_values=pixels, return_dict=True), self.options.views
+                )
                 index = torch.zeros(len(questions), dtype=torch.long, device=device)
                 log_odds = score_questions(self.model, features, index, ids, mask, self.yes_ids, self.no_ids)
         return [float(p) for p in torch.sigmoid(log_odds).cpu()]
@@ -309,6 +338,8 @@ def make_bundled_detector(argument: str, *, task: Any = None, world: Any = None,
         options = replace(options, threads=1)
     if "confirm=" not in argument:
         options = replace(options, confirm=BUNDLED_CONFIRM)
+    if "views=" not in argument:
+        options = replace(options, views=BUNDLED_VIEWS)
     if not (BUNDLED_WEIGHTS / "config.json").is_file():
         raise DetectorError(
             f"no bundled weights in {str(BUNDLED_WEIGHTS)!r}; train them with 'doremi-bt detector train' "

@@ -91,13 +91,19 @@ def summarise(scenes: SceneSet, probabilities: Sequence[float], threshold: float
 
 
 def model_probabilities(
-    model: Any, tokenizer: Any, image_processor: Any, scenes: SceneSet, chunk_images: int = 64
+    model: Any,
+    tokenizer: Any,
+    image_processor: Any,
+    scenes: SceneSet,
+    chunk_images: int = 64,
+    views: int = 1,
 ) -> list[float]:
-    """P(Yes) for every question of the set, a chunk of images at a time (BLIP-2 scoring path)."""
+    """P(Yes) for every question of the set, a chunk of images at a time (BLIP-2 scoring path;
+    ``views`` as the detector's option of that name)."""
     import torch
 
-    from doremi_bt.vlm.detector import score_questions
-    from doremi_bt.vlm.pixels import pixels_from_uint8
+    from doremi_bt.vlm.detector import mean_over_views, score_questions
+    from doremi_bt.vlm.pixels import pixels_from_uint8, shifted_views
     from doremi_bt.vlm.prompt import answer_token_ids, encode_questions, question_for
 
     yes_no = answer_token_ids(tokenizer)
@@ -120,15 +126,20 @@ def model_probabilities(
                 config.image_token_index,
                 tokenizer.pad_token_id,
             )
-            features = model.get_image_features(
-                pixel_values=pixels_from_uint8(scenes.images[chosen], image_processor), return_dict=True
-            )
+            pixels = pixels_from_uint8(shifted_views(scenes.images[chosen], views), image_processor)
+            features = mean_over_views(model.get_image_features(pixel_values=pixels, return_dict=True), views)
             log_odds = score_questions(model, features, index, torch.tensor(ids), torch.tensor(mask), *yes_no)
             out[rows] = torch.sigmoid(log_odds).numpy()
     return out.tolist()
 
 
 def evaluate_model(
-    model: Any, tokenizer: Any, image_processor: Any, scenes: SceneSet, threshold: float = 0.5
+    model: Any,
+    tokenizer: Any,
+    image_processor: Any,
+    scenes: SceneSet,
+    threshold: float = 0.5,
+    views: int = 1,
 ) -> Evaluation:
-    return summarise(scenes, model_probabilities(model, tokenizer, image_processor, scenes), threshold)
+    probabilities = model_probabilities(model, tokenizer, image_processor, scenes, views=views)
+    return summarise(scenes, probabilities, threshold)

@@ -38,6 +38,28 @@ def needs_processor(images: Sequence[np.ndarray], image_processor: Any) -> bool:
     return not plain or any(image.dtype != np.uint8 or image.shape[:2] != (height, width) for image in images)
 
 
+VIEW_OFFSETS_PX = ((2, 2), (-2, -2))  # views=2: the frame moved 2 px down-right and up-left
+
+
+def shifted_views(images: np.ndarray, views: int) -> np.ndarray:
+    """(N, H, W, 3) frames -> (views * N, H, W, 3), view-major: the frames themselves for one view;
+    for two, the frames moved by each of ``VIEW_OFFSETS_PX`` (rows, columns; edges repeated).
+
+    Averaging the model over views moved both ways cancels most of its sensitivity to where a
+    block falls on the 16 px patch grid (docs/vlm.md)."""
+    if views == 1:
+        return images
+    if views != len(VIEW_OFFSETS_PX):
+        raise ValueError(f"views={views}; accepted: 1 or {len(VIEW_OFFSETS_PX)}")
+    pad = max(max(abs(dy), abs(dx)) for dy, dx in VIEW_OFFSETS_PX)
+    height, width = images.shape[1:3]
+    wide = np.pad(images, ((0, 0), (pad, pad), (pad, pad), (0, 0)), mode="edge")
+    # Content moved by (dy, dx) is the padded frame cropped starting at (pad - dy, pad - dx).
+    return np.concatenate(
+        [wide[:, pad - dy : pad - dy + height, pad - dx : pad - dx + width] for dy, dx in VIEW_OFFSETS_PX]
+    )
+
+
 def frames_to_pixel_values(images: Sequence[np.ndarray], image_processor: Any) -> Any:
     """``pixel_values`` for (H, W, 3) RGB frames, as ``image_processor(images=...)`` returns them."""
     if needs_processor(images, image_processor):
