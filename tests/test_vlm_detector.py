@@ -129,12 +129,14 @@ def test_frames_at_the_processors_size_skip_it_with_the_same_values(tiny_folder:
 
 
 def test_two_views_move_the_frame_both_ways_along_the_diagonal() -> None:
-    frame = np.zeros((1, 16, 16, 3), dtype=np.uint8)
-    frame[0, 8, 5] = 255
+    frame = torch.zeros((1, 3, 16, 16))
+    frame[0, :, 8, 5] = 1.0
+    frame[0, :, 15, :] = 0.5  # the bottom row: repeated where the frame moves up
     assert shifted_views(frame, 1) is frame
     views = shifted_views(frame, 2)
-    assert views.shape == (2, 16, 16, 3)
-    assert [tuple(np.argwhere(view[..., 0])[0]) for view in views] == [(10, 7), (6, 3)]
+    assert views.shape == (2, 3, 16, 16)
+    assert [tuple(torch.argwhere(view[0] == 1.0)[0].tolist()) for view in views] == [(10, 7), (6, 3)]
+    assert torch.all(views[1, :, 13:, :] == 0.5) and torch.all(views[0, :, 15, :] == 0.0)
     with pytest.raises(ValueError, match="accepted: 1 or 2"):
         shifted_views(frame, 3)
 
@@ -144,7 +146,7 @@ def test_two_views_average_the_image_features_before_one_language_pass(tiny_fold
     image = _image(6)
     questions = [question_for(c.text) for c in CONSTRAINTS]
     ids, mask = encode_questions(one.tokenizer, questions, 4, one.image_token_id, one.pad_token_id)
-    moved = one.pixel_values(list(shifted_views(image[None], 2)))
+    moved = shifted_views(one.pixel_values([image]), 2)
     with torch.no_grad():
         pooled = one.model.get_image_features(pixel_values=moved, return_dict=True).pooler_output
         features = type(one.model.get_image_features(pixel_values=moved, return_dict=True))(

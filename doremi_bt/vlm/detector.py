@@ -29,7 +29,7 @@ DTYPES = ("float32", "float16", "bfloat16")
 SUPPORTED_MODEL_TYPES = ("blip-2", "instructblip")
 REQUIRED_FILES = ("config.json", "preprocessor_config.json")
 BUNDLED_CONFIRM = 3  # --detector vlm: 3 agreeing Nos make a violation (0.4 s more reaction time)
-BUNDLED_VIEWS = 2  # --detector vlm: +0.5 points held out for ~1.5 ms a call (docs/vlm.md)
+BUNDLED_VIEWS = 2  # --detector vlm: +0.5 points held out for ~1 ms a call (docs/vlm.md)
 VIEW_CHOICES = (1, len(VIEW_OFFSETS_PX))
 
 
@@ -218,6 +218,8 @@ class Blip2Detector:
         pad = self.tokenizer.pad_token_id
         self.pad_token_id = int(pad if pad is not None else self.tokenizer.eos_token_id)
         self.yes_ids, self.no_ids = answer_token_ids(self.tokenizer)
+        # A step asks the same questions every tick: encode each set once (0.5 ms a call on CPU).
+        self._encoded: dict[tuple[str, ...], tuple[Any, Any]] = {}
         if self.instruct and self.options.views != 1:
             raise DetectorError(
                 f"views={self.options.views} averages image features, which InstructBLIP conditions on "
@@ -229,20 +231,33 @@ class Blip2Detector:
             _check_frame(image)
         return frames_to_pixel_values(images, self.image_processor).to(self.options.device, self.dtype)
 
+    def _encode(self, questions: tuple[str, ...]) -> tuple[Any, Any]:
+        """``input_ids`` and ``attention_mask`` tensors for these questions, cached (inference only
+        reads them)."""
+        import torch
+
+        if questions not in self._encoded:
+            if len(self._encoded) >= 1024:
+                self._encoded.clear()
+            input_ids, attention = encode_questions(
+                self.tokenizer, questions, self.num_query_tokens, self.image_token_id, self.pad_token_id
+            )
+            device = self.options.device
+            self._encoded[questions] = (
+                torch.tensor(input_ids, device=device),
+                torch.tensor(attention, device=device),
+            )
+        return self._encoded[questions]
+
     def probabilities(self, image: np.ndarray, questions: Sequence[str]) -> list[float]:
         """P(Yes) for each question about one image, in one batched pass."""
         import torch
 
         if not questions:
             return []
-        _check_frame(image)
-        pixels = self.pixel_values(list(shifted_views(image[None], self.options.views)))
-        input_ids, attention = encode_questions(
-            self.tokenizer, questions, self.num_query_tokens, self.image_token_id, self.pad_token_id
-        )
+        pixels = shifted_views(self.pixel_values([image]), self.options.views)
         device = self.options.device
-        ids = torch.tensor(input_ids, device=device)
-        mask = torch.tensor(attention, device=device)
+        ids, mask = self._encode(tuple(questions))
         with torch.inference_mode():
             if self.instruct:
                 assert self.qformer_tokenizer is not None

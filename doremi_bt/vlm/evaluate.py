@@ -126,7 +126,7 @@ def model_probabilities(
                 config.image_token_index,
                 tokenizer.pad_token_id,
             )
-            pixels = pixels_from_uint8(shifted_views(scenes.images[chosen], views), image_processor)
+            pixels = shifted_views(pixels_from_uint8(scenes.images[chosen], image_processor), views)
             features = mean_over_views(model.get_image_features(pixel_values=pixels, return_dict=True), views)
             log_odds = score_questions(model, features, index, torch.tensor(ids), torch.tensor(mask), *yes_no)
             out[rows] = torch.sigmoid(log_odds).numpy()

@@ -41,22 +41,25 @@ def needs_processor(images: Sequence[np.ndarray], image_processor: Any) -> bool:
 VIEW_OFFSETS_PX = ((2, 2), (-2, -2))  # views=2: the frame moved 2 px down-right and up-left
 
 
-def shifted_views(images: np.ndarray, views: int) -> np.ndarray:
-    """(N, H, W, 3) frames -> (views * N, H, W, 3), view-major: the frames themselves for one view;
-    for two, the frames moved by each of ``VIEW_OFFSETS_PX`` (rows, columns; edges repeated).
+def shifted_views(pixel_values: Any, views: int) -> Any:
+    """(N, 3, H, W) ``pixel_values`` -> (views * N, 3, H, W), view-major: the frames themselves for
+    one view; for two, the frames moved by each of ``VIEW_OFFSETS_PX`` (rows, columns; edges
+    repeated). Shifting after normalising gives the same values as normalising shifted frames.
 
     Averaging the model over views moved both ways cancels most of its sensitivity to where a
     block falls on the 16 px patch grid (docs/vlm.md)."""
+    import torch
+
     if views == 1:
-        return images
+        return pixel_values
     if views != len(VIEW_OFFSETS_PX):
         raise ValueError(f"views={views}; accepted: 1 or {len(VIEW_OFFSETS_PX)}")
     pad = max(max(abs(dy), abs(dx)) for dy, dx in VIEW_OFFSETS_PX)
-    height, width = images.shape[1:3]
-    wide = np.pad(images, ((0, 0), (pad, pad), (pad, pad), (0, 0)), mode="edge")
+    height, width = pixel_values.shape[2:]
+    wide = torch.nn.functional.pad(pixel_values, (pad, pad, pad, pad), mode="replicate")
     # Content moved by (dy, dx) is the padded frame cropped starting at (pad - dy, pad - dx).
-    return np.concatenate(
-        [wide[:, pad - dy : pad - dy + height, pad - dx : pad - dx + width] for dy, dx in VIEW_OFFSETS_PX]
+    return torch.cat(
+        [wide[..., pad - dy : pad - dy + height, pad - dx : pad - dx + width] for dy, dx in VIEW_OFFSETS_PX]
     )
 
 
