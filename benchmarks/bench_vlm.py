@@ -17,7 +17,7 @@ import numpy as np
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
 from doremi_bt.plan import Constraint
-from doremi_bt.vlm.detector import BUNDLED_VIEWS, BUNDLED_WEIGHTS, Blip2Detector, DetectorOptions
+from doremi_bt.vlm.detector import BUNDLED_WEIGHTS, Blip2Detector, DetectorOptions, default_views
 from robots.arm_world import CAMERA_SIZE_PX, ArmWorld, ArmWorldConfig
 
 CONSTRAINTS = (
@@ -39,8 +39,7 @@ def main() -> None:
     )
     args = parser.parse_args()
 
-    bundled = args.model == str(BUNDLED_WEIGHTS)
-    views = args.views if args.views is not None else BUNDLED_VIEWS if bundled else 1
+    views = args.views if args.views is not None else default_views(args.model)
     detector = Blip2Detector(args.model, DetectorOptions(threads=args.threads, views=views))
     with ArmWorld(ArmWorldConfig(camera_size_px=args.camera_size_px)) as world:
         world.reset(np.random.default_rng(0))

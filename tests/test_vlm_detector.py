@@ -148,9 +148,9 @@ def test_two_views_average_the_image_features_before_one_language_pass(tiny_fold
     ids, mask = encode_questions(one.tokenizer, questions, 4, one.image_token_id, one.pad_token_id)
     moved = shifted_views(one.pixel_values([image]), 2)
     with torch.no_grad():
-        pooled = one.model.get_image_features(pixel_values=moved, return_dict=True).pooler_output
-        features = type(one.model.get_image_features(pixel_values=moved, return_dict=True))(
-            pooler_output=pooled.mean(0, keepdim=True), vision_outputs=None, qformer_outputs=None
+        both = one.model.get_image_features(pixel_values=moved, return_dict=True)
+        features = type(both)(
+            pooler_output=both.pooler_output.mean(0, keepdim=True), vision_outputs=None, qformer_outputs=None
         )
         log_odds = score_questions(
             one.model,
@@ -413,11 +413,12 @@ def test_a_few_training_steps_write_a_loadable_detector(
 
 @pytest.mark.skipif(not (BUNDLED_WEIGHTS / "config.json").is_file(), reason="no bundled weights")
 def test_bundled_detector_reads_a_real_camera_frame() -> None:
-    from doremi_bt.vlm.detector import BUNDLED_VIEWS, make_bundled_detector
+    from doremi_bt.vlm.detector import BUNDLED_VIEWS, default_views, make_bundled_detector
     from robots.arm_world import ArmWorld, ArmWorldConfig
 
     detector = make_bundled_detector("")
-    assert detector.inner.options.views == BUNDLED_VIEWS == 2
+    assert detector.inner.options.views == BUNDLED_VIEWS == default_views(None) == 2
+    assert default_views(BUNDLED_WEIGHTS) == BUNDLED_VIEWS and default_views("/elsewhere") == 1
     with ArmWorld(ArmWorldConfig(block_colors=("brown", "red", "green"))) as world:
         world.reset(np.random.default_rng(0))
         verdicts = detector.detect(

@@ -146,10 +146,10 @@ def _eval(args: argparse.Namespace) -> int:
     from transformers import AutoImageProcessor, AutoTokenizer, Blip2ForConditionalGeneration
 
     from doremi_bt.vlm.dataset import SceneSet
-    from doremi_bt.vlm.detector import BUNDLED_VIEWS, DetectorOptions, check_model_folder
+    from doremi_bt.vlm.detector import DetectorOptions, check_model_folder, default_views
     from doremi_bt.vlm.evaluate import evaluate_model
 
-    views = args.views if args.views is not None else 1 if args.model else BUNDLED_VIEWS
+    views = args.views if args.views is not None else default_views(args.model)
     DetectorOptions(views=views)  # the detector's check: a clear error before anything loads
     torch.set_num_threads(args.threads)
     folder = check_model_folder(_model_dir(args.model))

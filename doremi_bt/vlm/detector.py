@@ -150,10 +150,12 @@ def score_questions(
     return yes - no
 
 
-def _check_frame(image: Any) -> None:
-    if not (isinstance(image, np.ndarray) and image.ndim == 3 and image.shape[2] == 3):
-        shape = getattr(image, "shape", None)
-        raise DetectorError(f"camera image has shape {shape}; expected (H, W, 3) uint8 RGB")
+def default_views(folder: str | Path | None) -> int:
+    """The ``views`` a folder is read with unless told: the bundled weights (``None``) as
+    ``--detector vlm`` reads them, any other checkpoint one view."""
+    if folder is None or Path(folder).expanduser().resolve() == BUNDLED_WEIGHTS.resolve():
+        return BUNDLED_VIEWS
+    return 1
 
 
 def mean_over_views(image_features: Any, views: int) -> Any:
@@ -228,7 +230,9 @@ class Blip2Detector:
 
     def pixel_values(self, images: Sequence[np.ndarray]) -> Any:
         for image in images:
-            _check_frame(image)
+            if not (isinstance(image, np.ndarray) and image.ndim == 3 and image.shape[2] == 3):
+                shape = getattr(image, "shape", None)
+                raise DetectorError(f"camera image has shape {shape}; expected (H, W, 3) uint8 RGB")
         return frames_to_pixel_values(images, self.image_processor).to(self.options.device, self.dtype)
 
     def _encode(self, questions: tuple[str, ...]) -> tuple[Any, Any]:
