@@ -27,12 +27,12 @@ def main() -> None:
         falls = redrawn = successes = 0
         for seed in range(args.episodes):
             start = time.perf_counter()
-            episode, spec_task = build_episode(RunSpec(task=task, strategy=args.strategy, seed=seed))
+            episode, _ = build_episode(RunSpec(task=task, strategy=args.strategy, seed=seed))
             try:
                 record = episode.run()
                 redrawn += episode.world.run_up_attempts - 1
             finally:
-                spec_task.close(episode.world)
+                episode.world.close()
             wall_s += time.perf_counter() - start
             sim_s += record.exec_time_s
             successes += record.success

@@ -19,6 +19,7 @@ from doremi_bt.episode import Episode, EpisodeLimits
 from doremi_bt.plan import Constraint, Step
 from doremi_bt.planner import ScriptedPlanner
 from doremi_bt.skill import SkillLeaf, SkillRegistry
+from doremi_bt.symbolic import SymbolicWorld
 from trees.doremi import DoReMi
 
 STEPS, CONSTRAINTS, SKILL_TICKS, DT_S, PERIOD_S = 5, 3, 20, 0.05, 0.2
@@ -41,11 +42,6 @@ class Work(SkillLeaf):
         return Status.SUCCESS if self.ticks >= SKILL_TICKS else Status.RUNNING
 
 
-class World:
-    def observe(self) -> None:
-        return None
-
-
 def compiled_episode() -> Episode:
     steps = [
         Step("work", (f"part {i}",), tuple(Constraint(f"The part {i} is ok {j}") for j in range(CONSTRAINTS)))
@@ -53,7 +49,7 @@ def compiled_episode() -> Episode:
     ]
     episode = Episode(
         task="work",
-        world=World(),
+        world=SymbolicWorld(control_dt_s=DT_S),
         planner=ScriptedPlanner(steps),
         strategy=DoReMi(SkillRegistry([Work]), detector_period_s=PERIOD_S),
         detector=AlwaysYes(),

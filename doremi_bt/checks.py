@@ -5,11 +5,11 @@ from __future__ import annotations
 from py_trees.common import Status
 
 from doremi_bt.plan import Constraint
-from doremi_bt.replan import EpisodeNode
+from doremi_bt.replan import ContextNode
 from doremi_bt.skill import SkillLeaf, expected_after
 
 
-class SuccessCheck(EpisodeNode):
+class SuccessCheck(ContextNode):
     """SUCCESS when the detector judges every constraint satisfied, FAILURE otherwise."""
 
     def __init__(
@@ -26,7 +26,7 @@ class SuccessCheck(EpisodeNode):
 
     def update(self) -> Status:
         constraints = expected_after(self.constraints, self.skill)
-        verdicts = self.running_episode().ask(constraints, self.source, self.name)
+        verdicts = self.run_context().ask(constraints, self.source, self.name)
         failed = [c.text for c, v in zip(constraints, verdicts, strict=True) if not v.satisfied]
         if failed:
             self.feedback_message = "not satisfied: " + ", ".join(failed)

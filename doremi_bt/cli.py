@@ -12,6 +12,7 @@ from typing import Any
 
 from doremi_bt.bench import KEY_FIELDS, iter_settings, make_jobs, read_rows, run_sweep
 from doremi_bt.bench_report import markdown_table, write_plots
+from doremi_bt.defaults import DETECTOR_PERIOD_S, MAX_REPLANS
 from doremi_bt.dumps import GRAPHVIZ_HINT, graphviz_available, write_tree_dumps
 from doremi_bt.errors import DoremiError
 from doremi_bt.events import read_events
@@ -80,8 +81,10 @@ def _parser() -> argparse.ArgumentParser:
     run_cmd.add_argument(
         "--json", action="store_true", help="print the episode record as one JSON object last"
     )
-    run_cmd.add_argument("--period", type=float, default=0.2, help="detector period Δt in sim seconds")
-    run_cmd.add_argument("--max-replans", type=int, default=10)
+    run_cmd.add_argument(
+        "--period", type=float, default=DETECTOR_PERIOD_S, help="detector period Δt in sim seconds"
+    )
+    run_cmd.add_argument("--max-replans", type=int, default=MAX_REPLANS)
     run_cmd.add_argument("--time-limit", type=float, default=None, help="seconds of sim time (task default)")
     run_cmd.add_argument("--gui", action="store_true", help="open the simulator's window")
     run_cmd.add_argument("--blocks", type=int, help="number of blocks (stack tasks)")

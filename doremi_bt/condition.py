@@ -16,49 +16,20 @@ Constraints the skill ends on purpose (a place releasing its block) stop being w
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import py_trees
 from py_trees.common import Status
 
-from doremi_bt.clock import TIME_EPSILON_S, Clock
-from doremi_bt.detector import Detector, Verdict, to_verdicts
-from doremi_bt.errors import DetectorError, DoremiError
+from doremi_bt.clock import TIME_EPSILON_S
+from doremi_bt.context import SOURCES, RunContext
+from doremi_bt.defaults import DETECTOR_PERIOD_S
+from doremi_bt.detector import Verdict
+from doremi_bt.errors import DoremiError
 from doremi_bt.facts import parse_fact
+from doremi_bt.history import Violation
 from doremi_bt.plan import Constraint
-
-if TYPE_CHECKING:
-    from doremi_bt.episode import Episode
-    from doremi_bt.skill import SkillLeaf
-
-DEFAULT_PERIOD_S = 0.2
-
-
-@dataclass(frozen=True)
-class Violation:
-    """A constraint the detector found violated: what, when (sim s) and during which step."""
-
-    constraint: str
-    t_s: float
-    step: str
-
-
-def ask_detector(
-    detector: Detector, world: Any, constraints: Sequence[Constraint], purpose: str, now_s: float
-) -> list[Verdict]:
-    """One detector call on the world's current observation; whatever goes wrong becomes a
-    ``DetectorError`` that names the detector, what it was asked for, and when."""
-    observation = world.observe() if hasattr(world, "observe") else world
-    try:
-        return to_verdicts(detector.detect(observation, constraints), constraints)
-    except DetectorError as error:
-        raise DetectorError(f"{error} (while checking {purpose!r} at t={now_s:.2f} s)") from error
-    except Exception as error:  # any detector bug becomes a clear, attributable error
-        raise DetectorError(
-            f"detector {type(detector).__name__} raised {error!r} while checking {purpose!r} "
-            f"at t={now_s:.2f} s on {[c.text for c in constraints]}"
-        ) from error
+from doremi_bt.skill import SkillLeaf
 
 
 class StepMonitor:
@@ -68,20 +39,19 @@ class StepMonitor:
         self,
         constraints: Sequence[Constraint],
         step_label: str,
-        period_s: float = DEFAULT_PERIOD_S,
+        period_s: float = DETECTOR_PERIOD_S,
         detector_key: str = "detector",
     ) -> None:
         if not period_s > 0:
             raise DoremiError(f"detector period must be > 0 s, got {period_s!r}")
+        if detector_key not in SOURCES:
+            raise DoremiError(f"detector_key must be one of {SOURCES}, got {detector_key!r}")
         self.constraints = tuple(constraints)
         self.step_label = step_label
         self.period_s = period_s
         self.detector_key = detector_key
         self.skill: SkillLeaf | None = None
-        self.detector: Detector | None = None
-        self.world: Any = None
-        self.clock: Clock | None = None
-        self.episode: Episode | None = None
+        self.context: RunContext | None = None
         self.queries = 0
         self.last_query_s: float | None = None
         self.next_due_s: float | None = None  # [s] sim time of the next periodic query
@@ -89,25 +59,22 @@ class StepMonitor:
         self.detector_confirmations = 1
 
     def bind(self, **kwargs: Any) -> None:
-        detector = kwargs.get(self.detector_key)
-        clock = kwargs.get("clock")
-        if detector is None or clock is None:
+        context = kwargs.get("context")
+        if not isinstance(context, RunContext) or not context.has_source(self.detector_key):
             raise DoremiError(
-                f"constraint monitor of {self.step_label!r} needs setup({self.detector_key}=..., clock=...); "
-                f"got {sorted(kwargs)}"
+                f"constraint monitor of {self.step_label!r} needs setup(context=...) of an episode with a "
+                f"{self.detector_key}; got {sorted(kwargs)}"
             )
-        self.detector, self.clock = detector, clock
+        self.context = context
         # A detector that misreads single frames may ask for agreeing "No" answers before a
         # violation counts (``confirmations``, e.g. the bundled VLM's 3).
-        asked = getattr(detector, "confirmations", 1)
-        if not (isinstance(asked, int) and asked >= 1):
-            raise DoremiError(
-                f"detector {type(detector).__name__} asks for confirmations={asked!r}; "
-                "accepted: an integer >= 1"
-            )
-        self.detector_confirmations = asked
-        self.world = kwargs.get("world")
-        self.episode = kwargs.get("episode")
+        self.detector_confirmations = context.confirmations(self.detector_key)
+
+    @property
+    def now_s(self) -> float:
+        if self.context is None:
+            raise DoremiError(f"constraint monitor of {self.step_label!r} was ticked before setup()")
+        return self.context.now_s
 
     def verdict(self, constraint: Constraint, *, final: bool = False) -> Verdict:
         """The latest verdict on ``constraint``, asking the detector when a period is due.
@@ -116,9 +83,7 @@ class StepMonitor:
         constraint states), unless the detector was asked at this very instant. Such extra
         queries leave the periodic schedule where it was.
         """
-        if self.clock is None or self.detector is None:
-            raise DoremiError(f"constraint monitor of {self.step_label!r} was ticked before setup()")
-        now = self.clock.now_s
+        now = self.now_s
         if self.next_due_s is None or now >= self.next_due_s - TIME_EPSILON_S:
             self._query(now)
             start = now if self.next_due_s is None else self.next_due_s
@@ -129,13 +94,11 @@ class StepMonitor:
         return self.verdicts[constraint]
 
     def _query(self, now: float) -> None:
-        assert self.detector is not None
-        verdicts = ask_detector(self.detector, self.world, self.constraints, self.step_label, now)
+        assert self.context is not None
+        verdicts = self.context.ask(self.constraints, self.detector_key, self.step_label)
         self.queries += 1
         self.last_query_s = now
         self.verdicts = dict(zip(self.constraints, verdicts, strict=True))
-        if self.episode is not None:
-            self.episode.record_query(self.step_label, self.constraints, verdicts, self.detector_key)
 
     def __repr__(self) -> str:
         return (
@@ -206,12 +169,14 @@ class ConstraintCondition(py_trees.behaviour.Behaviour):  # type: ignore[misc]
         if len(self._noes) < needed and not final:
             self.feedback_message = f"unconfirmed ({len(self._noes)}/{needed}): {verdict}"
             return Status.RUNNING
-        assert self.monitor.clock is not None
-        self.violation = Violation(self.constraint.text, self.monitor.clock.now_s, self.monitor.step_label)
+        self.violation = Violation(self.constraint.text, self.monitor.now_s, self.monitor.step_label)
         self.feedback_message = f"violated: {verdict}"
-        if self.monitor.episode is not None:
-            ended = skill.ended_facts() if skill is not None else frozenset()  # no longer meant to hold
-            verdicts = self.monitor.verdicts.items()
-            context = {c.text: v.satisfied for c, v in verdicts if parse_fact(c.text) not in ended}
-            self.monitor.episode.record_violation(self.violation, context)
+        assert self.monitor.context is not None
+        ended = skill.ended_facts() if skill is not None else frozenset()  # no longer meant to hold
+        latest = {
+            c.text: v.satisfied for c, v in self.monitor.verdicts.items() if parse_fact(c.text) not in ended
+        }
+        self.monitor.context.emit(
+            "violation", step=self.violation.step, constraint=self.violation.constraint, latest=latest
+        )
         return Status.FAILURE

@@ -72,6 +72,36 @@ def to_verdicts(
     return verdicts
 
 
+def ask_detector(
+    detector: Detector,
+    observation: Any,
+    constraints: Sequence[Constraint],
+    purpose: str,
+    now_s: float,
+) -> list[Verdict]:
+    """One detector call on an observation; whatever goes wrong becomes a ``DetectorError`` that
+    names the detector, what it was asked for, and when."""
+    try:
+        return to_verdicts(detector.detect(observation, constraints), constraints)
+    except DetectorError as error:
+        raise DetectorError(f"{error} (while checking {purpose!r} at t={now_s:.2f} s)") from error
+    except Exception as error:  # any detector bug becomes a clear, attributable error
+        raise DetectorError(
+            f"detector {type(detector).__name__} raised {error!r} while checking {purpose!r} "
+            f"at t={now_s:.2f} s on {[c.text for c in constraints]}"
+        ) from error
+
+
+def detector_confirmations(detector: Detector) -> int:
+    """The consecutive "No" answers a detector asks for before a violation counts (default 1)."""
+    asked = getattr(detector, "confirmations", 1)
+    if not (isinstance(asked, int) and not isinstance(asked, bool) and asked >= 1):
+        raise DetectorError(
+            f"detector {type(detector).__name__} asks for confirmations={asked!r}; accepted: an integer >= 1"
+        )
+    return asked
+
+
 # The paper's VLM confusion counts (appendix): (task, phase) -> (tp, fn, fp, tn), where
 # "positive" means the constraint is satisfied and the detector said Yes.
 PAPER_CONFUSION = {

@@ -1,40 +1,84 @@
-"""Replanning nodes: they call the planner again with feedback and have the episode swap the
-regenerated plan subtree in after the current tick."""
+"""Replanning nodes: they build the planner's feedback from the run context's history and ask it
+for a regenerated plan, which is swapped in after the current tick."""
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import py_trees
 from py_trees.common import Status
 
 from doremi_bt.clock import TIME_EPSILON_S, Clock
+from doremi_bt.context import SOURCES, ReplanRefused, RunContext
 from doremi_bt.errors import ConfigError, DoremiError
-from doremi_bt.facts import as_clause, negate_sentence
+from doremi_bt.facts import parse_fact
+from doremi_bt.feedback import (
+    scene_feedback,
+    step_failure_feedback,
+    success_check_feedback,
+    violation_feedback,
+)
 from doremi_bt.plan import Constraint, Feedback
 from doremi_bt.skill import SkillLeaf, expected_after
 
-if TYPE_CHECKING:
-    from doremi_bt.episode import Episode
 
-
-class EpisodeNode(py_trees.behaviour.Behaviour):  # type: ignore[misc]
-    """A framework node that needs the running episode, handed in ``setup(episode=...)``."""
+class ContextNode(py_trees.behaviour.Behaviour):  # type: ignore[misc]
+    """A framework node that needs the run context, handed in ``setup(context=...)``."""
 
     def __init__(self, name: str) -> None:
         super().__init__(name)
-        self.episode: Episode | None = None
+        self.context: RunContext | None = None
 
     def setup(self, **kwargs: Any) -> None:
-        self.episode = kwargs.get("episode")
+        self.context = kwargs.get("context")
 
-    def running_episode(self) -> Episode:
-        if self.episode is None:
-            raise DoremiError(f"{self.name!r} needs an episode: set the tree up with setup(episode=...)")
-        return self.episode
+    def run_context(self) -> RunContext:
+        if self.context is None:
+            raise DoremiError(f"{self.name!r} needs a run context: set the tree up with setup(context=...)")
+        return self.context
+
+    def replan(self, feedback: list[Feedback], reason: str, recovery: bool) -> Status:
+        """Ask for a new plan: RUNNING while it is swapped in, FAILURE when it is refused."""
+        try:
+            number = self.run_context().request_replan(feedback, reason, recovery=recovery)
+        except ReplanRefused as refusal:
+            self.feedback_message = str(refusal)
+            return Status.FAILURE
+        self.feedback_message = f"replan #{number} ({reason})"
+        return Status.RUNNING
 
 
-class Replan(EpisodeNode):
+def describe_scene(context: RunContext, source: str) -> Feedback | None:
+    """What the detector sees, as the facts it judges true among the world's describable ones."""
+    constraints = list(context.scene_constraints())
+    if not constraints:
+        return None
+    return scene_feedback(
+        zip(constraints, (v.satisfied for v in context.ask(constraints, source)), strict=True)
+    )
+
+
+def failed_step_feedback(context: RunContext) -> Feedback:
+    """Feedback on the step that failed by itself: the robot's own sensors where they speak, the
+    detector on the step's other constraints."""
+    history = context.history
+    sensed = {fact.positive(): fact for fact in history.sensed_at_failure}
+    last = history.last
+    constraints = last.step.constraints if last is not None else ()
+    unsensed = [c for c in constraints if _positive(c.text) not in sensed]
+    seen: list[tuple[Constraint, bool]] = []
+    if unsensed and context.has_source("detector"):
+        verdicts = context.ask(unsensed)
+        seen = [(c, v.satisfied) for c, v in zip(unsensed, verdicts, strict=True)]
+    return step_failure_feedback(history.last_label or "(no step)", sensed.values(), seen)
+
+
+def _positive(sentence: str) -> Any:
+    fact = parse_fact(sentence)
+    return fact.positive() if fact is not None else None
+
+
+class Replan(ContextNode):
     """Ticked when the plan subtree has failed: report why to the planner and swap in a new plan.
 
     The feedback is the violated constraints ("[Detector feedback: the red block is not on the
@@ -44,31 +88,32 @@ class Replan(EpisodeNode):
 
     def __init__(self, name: str = "Replan", describe_scene: bool = False, source: str = "detector") -> None:
         super().__init__(name)
+        if source not in SOURCES:
+            raise ConfigError(f"feedback source must be one of {SOURCES}, got {source!r}")
         self.describe_scene = describe_scene
         self.source = source
 
     def update(self) -> Status:
-        episode = self.running_episode()
-        feedback = list(episode.violation_feedback())
+        context = self.run_context()
+        history = context.history
+        violated = [v.constraint for v in history.unreported_violations()]
+        found = violation_feedback(violated, history.latest_verdicts) if violated else None
+        feedback = [found] if found is not None else []
         reason = "violation" if feedback else ""
-        last = episode.history[-1] if episode.history else None
+        last = history.last
         if not feedback and last is not None and last.outcome == "failed":
             reason = "step failed"
-            feedback.append(episode.step_failure_feedback())
+            feedback.append(failed_step_feedback(context))
         if not reason:
             reason = "periodic"
         if self.describe_scene:
-            scene = episode.scene_description(self.source)
+            scene = describe_scene(context, self.source)
             if scene is not None:
                 feedback.append(scene)
-        if not episode.replan(feedback, reason, recovery=reason != "periodic"):
-            self.feedback_message = episode.failure_reason or "replanning refused"
-            return Status.FAILURE
-        self.feedback_message = f"replan #{episode.replans} ({reason})"
-        return Status.RUNNING
+        return self.replan(feedback, reason, recovery=reason != "periodic")
 
 
-class ReplanAfterStep(EpisodeNode):
+class ReplanAfterStep(ContextNode):
     """Inner Monologue's step end: ask the success detector and describe the scene, then replan.
 
     ``source`` picks the detector: "detector" (the practical system) or "oracle" (IM-Oracle).
@@ -82,31 +127,27 @@ class ReplanAfterStep(EpisodeNode):
         skill: SkillLeaf | None = None,
     ) -> None:
         super().__init__(name)
-        if source not in ("detector", "oracle"):
-            raise ConfigError(f"feedback source must be 'detector' or 'oracle', got {source!r}")
+        if source not in SOURCES:
+            raise ConfigError(f"feedback source must be one of {SOURCES}, got {source!r}")
         self.constraints = constraints
         self.source = source
         self.skill = skill
 
     def update(self) -> Status:
-        episode = self.running_episode()
+        context = self.run_context()
         constraints = expected_after(self.constraints, self.skill)
-        verdicts = episode.ask(constraints, self.source, self.name)
-        failed = [c for c, v in zip(constraints, verdicts, strict=True) if not v.satisfied]
-        feedback: list[Feedback] = []
-        if constraints:
-            texts = [negate_sentence(c.text) if c in failed else as_clause(c.text) for c in constraints]
-            feedback.append(Feedback(", ".join(texts), "Success detector"))
-        scene = episode.scene_description(self.source)
+        verdicts = context.ask(constraints, self.source, self.name)
+        checked = [(c, v.satisfied) for c, v in zip(constraints, verdicts, strict=True)]
+        feedback = [f for f in (success_check_feedback(checked),) if f is not None]
+        scene = describe_scene(context, self.source)
         if scene is not None:
             feedback.append(scene)
-        if not episode.replan(
-            feedback, "step end" if not failed else "step end: success check failed", recovery=bool(failed)
-        ):
-            self.feedback_message = episode.failure_reason or "replanning refused"
-            return Status.FAILURE
-        self.feedback_message = "replanning after the step"
-        return Status.RUNNING
+        failed = any(not held for _, held in checked)
+        reason = "step end: success check failed" if failed else "step end"
+        status = self.replan(feedback, reason, recovery=failed)
+        if status == Status.RUNNING:
+            self.feedback_message = "replanning after the step"
+        return status
 
 
 class ReplanTimer(py_trees.behaviour.Behaviour):  # type: ignore[misc]

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from doremi_bt.condition import DEFAULT_PERIOD_S
+from doremi_bt import defaults
 from doremi_bt.detector import ConfusionRates, Detector, NoisyDetector
 from doremi_bt.dumps import write_tree_dumps
 from doremi_bt.episode import Episode, EpisodeLimits, EpisodeRecord
@@ -24,8 +24,10 @@ from doremi_bt.errors import ConfigError, DoremiError
 from doremi_bt.events import EventLog
 from doremi_bt.planner import Planner, ScriptedPlanner
 from doremi_bt.registry import DETECTORS, PLANNERS, STRATEGIES, TASKS
+from doremi_bt.streams import EpisodeStreams
 from doremi_bt.task import Task
 from doremi_bt.tree import EpisodeTree
+from doremi_bt.world import World
 
 
 @dataclass(frozen=True)
@@ -40,8 +42,8 @@ class RunSpec:
     detector: str = "oracle"
     task_options: Mapping[str, Any] = field(default_factory=dict)
     strategy_options: Mapping[str, Any] = field(default_factory=dict)
-    detector_period_s: float = DEFAULT_PERIOD_S
-    max_replans: int = 10
+    detector_period_s: float = defaults.DETECTOR_PERIOD_S
+    max_replans: int = defaults.MAX_REPLANS
     time_limit_s: float | None = None  # None: the task's own limit
     dump_dir: str | Path | None = None
     images: bool = True
@@ -72,10 +74,11 @@ def split_spec(spec: str) -> tuple[str, str]:
     return name.strip(), argument.strip()
 
 
-def make_detector(spec: str, task: Task, world: Any, rng: np.random.Generator) -> Detector:
+def make_detector(spec: str, task: Task, world: World, rng: np.random.Generator) -> Detector:
+    """The detector ``spec`` names; ``rng`` is the detector's own stream (its noise, its sampling)."""
     name, argument = split_spec(spec)
     if name == "oracle":
-        oracle = task.oracle(world, rng)
+        oracle = task.oracle(world)
         # "oracle:tpr=0.9,fpr=0.1" or "oracle:prepare_food/before_finetune": a confused oracle.
         return NoisyDetector(oracle, ConfusionRates.parse(argument), rng) if argument else oracle
     factory = DETECTORS.get(name)
@@ -83,7 +86,10 @@ def make_detector(spec: str, task: Task, world: Any, rng: np.random.Generator) -
     return detector
 
 
-def make_planner(spec: str, task: Task, model: str | None = None) -> Planner:
+def make_planner(
+    spec: str, task: Task, model: str | None = None, rng: np.random.Generator | None = None
+) -> Planner:
+    """The planner ``spec`` names; a registered factory gets ``rng``, the planner's own stream."""
     name, argument = split_spec(spec)
     if name == "rule":
         return task.planner()
@@ -93,7 +99,7 @@ def make_planner(spec: str, task: Task, model: str | None = None) -> Planner:
             raise ConfigError(f"plan script {argument!r} not found; use --planner script:PATH/TO/PLAN.txt")
         return ScriptedPlanner(path.read_text(encoding="utf-8"), actions=task.skills.actions())
     factory = PLANNERS.get(name)
-    planner: Planner = factory(argument, task=task, model=model)
+    planner: Planner = factory(argument, task=task, model=model, rng=rng)
     return planner
 
 
@@ -116,18 +122,18 @@ def build_episode(spec: RunSpec, events: EventLog | None = None) -> tuple[Episod
     task = make_task(spec.task, spec.task_options)
     strategy_cls = STRATEGIES.get(spec.strategy)
     strategy = strategy_cls(task.skills, detector_period_s=spec.detector_period_s, **spec.strategy_options)
-    planner = make_planner(spec.planner, task, spec.planner_model)
-    rng = np.random.default_rng(spec.seed)
-    world = task.make_world(rng, gui=spec.gui)
+    streams = EpisodeStreams.from_seed(spec.seed)
+    planner = make_planner(spec.planner, task, spec.planner_model, streams.planner)
+    world = task.make_world(streams.world, gui=spec.gui)
     try:
-        detector = make_detector(spec.detector, task, world, rng)
+        detector = make_detector(spec.detector, task, world, streams.detector)
         limits = EpisodeLimits(
             time_limit_s=spec.time_limit_s if spec.time_limit_s is not None else task.time_limit_s,
             max_replans=spec.max_replans,
-            control_dt_s=getattr(world, "control_dt_s", EpisodeLimits.control_dt_s),
+            control_dt_s=world.control_dt_s,
         )
     except DoremiError:
-        task.close(world)
+        world.close()
         raise
     episode = Episode(
         task=task.instruction,
@@ -136,10 +142,9 @@ def build_episode(spec: RunSpec, events: EventLog | None = None) -> tuple[Episod
         planner=planner,
         strategy=strategy,
         detector=detector,
-        oracle=task.oracle(world, rng),
+        oracle=task.oracle(world),
         limits=limits,
         events=events,
-        rng=rng,
         seed=spec.seed,
         goal_check=task.goal_reached,
     )
@@ -149,7 +154,7 @@ def build_episode(spec: RunSpec, events: EventLog | None = None) -> tuple[Episod
 def run(spec: RunSpec) -> EpisodeRecord:
     """Run one episode. Errors in setting it up raise; errors during it end it with a reason."""
     out = Path(spec.dump_dir) if spec.dump_dir is not None else None
-    episode, task = build_episode(spec)
+    episode, _ = build_episode(spec)
     # Opened only once the setup succeeded: a bad spec must not empty an earlier run's log.
     events = episode.events = EventLog(out / "events.jsonl" if out is not None else None)
     dumper = TreeDumper(out, spec.images) if out is not None else None
@@ -167,7 +172,7 @@ def run(spec: RunSpec) -> EpisodeRecord:
             dumper(tree, "end")
         return record
     finally:
-        task.close(episode.world)
+        episode.world.close()
         events.close()
         if out is not None:
             (out / "record.json").write_text(json.dumps(episode.finalise().to_dict(), indent=2) + "\n")

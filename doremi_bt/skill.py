@@ -3,7 +3,8 @@
 A skill leaf reads like any py_trees behaviour:
 
 * the constructor takes only the step's arguments, so a tree can be built and rendered offline;
-* ``setup(world=..., clock=...)`` hands it the world;
+* ``setup(world=..., clock=..., context=...)`` hands it the world, the sim clock and the run
+  context it reports its start and end to (``doremi_bt.context.RunContext``; optional);
 * ``start()`` runs when it becomes active, ``update()`` advances **one control period** and
   returns RUNNING, SUCCESS or FAILURE, and never blocks;
 * ``halt(new_status)`` leaves the robot safe. The base class calls it exactly once per activation,
@@ -14,18 +15,18 @@ from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
 from string import Formatter
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import Any, ClassVar
 
 import py_trees
 from py_trees.common import Status
 
+from doremi_bt.clock import Clock
+from doremi_bt.context import RunContext
 from doremi_bt.errors import DoremiError, UnknownNameError, WorldError
 from doremi_bt.facts import Fact, parse_fact
 from doremi_bt.plan import ActionTemplate, Constraint, Step
 
-if TYPE_CHECKING:
-    from doremi_bt.clock import Clock
-    from doremi_bt.episode import Episode
+OUTCOMES = {Status.SUCCESS: "succeeded", Status.FAILURE: "failed"}  # any other end: "aborted"
 
 
 class SkillLeaf(py_trees.behaviour.Behaviour):  # type: ignore[misc]
@@ -42,7 +43,7 @@ class SkillLeaf(py_trees.behaviour.Behaviour):  # type: ignore[misc]
         self.step_label = self.name
         self.world: Any = None
         self.clock: Clock | None = None
-        self.episode: Episode | None = None
+        self.context: RunContext | None = None
         self.started_s: float | None = None
         self._engaged = False
 
@@ -53,15 +54,15 @@ class SkillLeaf(py_trees.behaviour.Behaviour):  # type: ignore[misc]
             raise WorldError(f"skill {self.name!r} needs a world: call setup(world=..., clock=...)")
         self.world = world
         self.clock = kwargs.get("clock")
-        self.episode = kwargs.get("episode")
+        self.context = kwargs.get("context")
 
     def initialise(self) -> None:
         if self.world is None:
             raise WorldError(f"skill {self.name!r} was ticked before setup(world=...)")
         self._engaged = True
         self.started_s = self.clock.now_s if self.clock is not None else None
-        if self.episode is not None:
-            self.episode.skill_started(self)
+        if self.context is not None:
+            self.context.emit("skill_started", step=self.step_label, skill=self.name)
         self.start()
 
     def terminate(self, new_status: Status) -> None:
@@ -69,8 +70,19 @@ class SkillLeaf(py_trees.behaviour.Behaviour):  # type: ignore[misc]
             return
         self._engaged = False
         self.halt(new_status)
-        if self.episode is not None:
-            self.episode.skill_ended(self, new_status)
+        if self.context is not None:
+            self.context.emit("skill_ended", **self._ending(new_status))
+
+    def _ending(self, new_status: Status) -> dict[str, Any]:
+        """The ``skill_ended`` event: the outcome, the skill's message, and on a failure what the
+        robot's own sensors state (the replan's feedback gives those)."""
+        outcome = OUTCOMES.get(new_status, "aborted")
+        fields: dict[str, Any] = {"step": self.step_label, "skill": self.name, "outcome": outcome}
+        if self.feedback_message:
+            fields["message"] = self.feedback_message
+        if outcome == "failed":
+            fields["sensed"] = sorted(fact.sentence() for fact in self.sensed_facts())
+        return fields
 
     # -- authoring hooks ----------------------------------------------------------------------
     def start(self) -> None:

@@ -13,7 +13,8 @@ import py_trees
 from py_trees.behaviour import Behaviour
 from py_trees.common import ParallelPolicy
 
-from doremi_bt.condition import DEFAULT_PERIOD_S, ConstraintCondition, StepMonitor
+from doremi_bt.condition import ConstraintCondition, StepMonitor
+from doremi_bt.defaults import DETECTOR_PERIOD_S
 from doremi_bt.errors import ConfigError
 from doremi_bt.plan import Step, render_action
 from doremi_bt.skill import SkillLeaf, SkillRegistry
@@ -61,11 +62,9 @@ class Strategy:
 
     name: ClassVar[str] = ""
     title: ClassVar[str] = ""
-    # Whether episodes of this shape replan (DoReMi, IM) or run the first plan open loop.
-    replans: ClassVar[bool] = True
 
     def __init__(
-        self, skills: SkillRegistry, detector_period_s: float = DEFAULT_PERIOD_S, **options: Any
+        self, skills: SkillRegistry, detector_period_s: float = DETECTOR_PERIOD_S, **options: Any
     ) -> None:
         if not detector_period_s > 0:
             raise ConfigError(f"detector_period_s must be > 0 s, got {detector_period_s!r}")

@@ -16,31 +16,23 @@ import numpy as np
 from py_trees.common import Status
 
 from doremi_bt.clock import TIME_EPSILON_S
+from doremi_bt.defaults import CONTROL_DT_S
 from doremi_bt.detector import FactOracle
 from doremi_bt.errors import ConfigError, DetectorError, UnknownNameError, WorldError
 from doremi_bt.facts import Fact
 from doremi_bt.plan import Constraint
 from doremi_bt.skill import SkillLeaf, SkillRegistry
+from doremi_bt.world import Disturbance
 
 TABLE = "table"
 FIXTURE = "fixture"
 
 
 @dataclass(frozen=True)
-class Disturbance:
-    """A world event that breaks the plan's assumptions: a drop, a knock, a slip on placing."""
-
-    t_s: float
-    kind: str
-    obj: str
-    description: str
-
-
-@dataclass(frozen=True)
 class SymbolicState:
-    """What the oracle sees: the holder and the support of every block at time ``t_s``."""
+    """What the oracle sees: the holder and the support of every block at ``time_s``."""
 
-    t_s: float
+    time_s: float
     held: str | None
     support: tuple[tuple[str, str], ...]
 
@@ -56,6 +48,7 @@ class SymbolicWorld:
     slip_prob: float = 0.0  # chance that a place slips and the block lands on the table
     drop_prob_per_s: float = 0.0  # a held block drops with this probability per second
     rng: np.random.Generator = field(default_factory=lambda: np.random.default_rng(0))
+    control_dt_s: float = CONTROL_DT_S  # [s]
     time_s: float = 0.0
     held: str | None = None
     support: dict[str, str] = field(default_factory=dict)
@@ -69,23 +62,31 @@ class SymbolicWorld:
             raise ConfigError(f"drop_prob_per_s must be in [0, 1], got {self.drop_prob_per_s!r}")
         if not self.colors:
             raise ConfigError("a symbolic world needs at least one block colour")
+        if not 0 < self.control_dt_s <= 1.0:
+            raise ConfigError(f"control_dt_s must be in (0, 1] s, got {self.control_dt_s!r}")
         self.blocks = tuple(f"{c} block" for c in self.colors)
         self.support = {b: TABLE for b in self.blocks}
+        self._drop_rng, self._slip_rng = self.rng.spawn(2)
 
-    # -- world protocol ---------------------------------------------------------------------------
+    # -- the World contract (doremi_bt.world) -----------------------------------------------------
     def reset(self, rng: np.random.Generator) -> None:
+        """Start afresh; drops and slips draw from their own streams of ``rng``."""
         self.rng = rng
+        self._drop_rng, self._slip_rng = rng.spawn(2)
         self.time_s = 0.0
         self.held = None
         self.support = {b: TABLE for b in self.blocks}
         self.disturbances.clear()
 
-    def step(self, dt_s: float) -> None:
+    def step(self, dt_s: float | None = None) -> None:
+        dt_s = self.control_dt_s if dt_s is None else dt_s
+        if not dt_s > 0:
+            raise WorldError(f"step needs dt_s > 0 s, got {dt_s!r}")
         self.time_s += dt_s
         if (
             self.held is not None
             and self.drop_prob_per_s > 0
-            and self.rng.random() < self.drop_prob_per_s * dt_s
+            and self._drop_rng.random() < self.drop_prob_per_s * dt_s
         ):
             self.scheduled.append((self.time_s, "drop", self.held))
         due = [s for s in self.scheduled if s[0] <= self.time_s + 1e-9]
@@ -95,6 +96,9 @@ class SymbolicWorld:
 
     def observe(self) -> SymbolicState:
         return SymbolicState(self.time_s, self.held, tuple(sorted(self.support.items())))
+
+    def close(self) -> None:
+        """Nothing to release: a symbolic world holds no resources."""
 
     def describable_constraints(self) -> list[Constraint]:
         sentences = [f"The robot is holding {b}" for b in self.blocks]
@@ -132,7 +136,7 @@ class SymbolicWorld:
         if self.held != block:
             raise WorldError(f"cannot place {block}: holding {self.held or 'nothing'}")
         self.held = None
-        slipped = self.slip_prob > 0 and self.rng.random() < self.slip_prob
+        slipped = self.slip_prob > 0 and self._slip_rng.random() < self.slip_prob
         if receptacle in self.blocks and (receptacle == block or self.above(receptacle)):
             slipped = True
         self.support[block] = TABLE if slipped else receptacle

@@ -10,6 +10,7 @@ helpers to tick a tree and assert every node's status after each tick.
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import py_trees
@@ -17,21 +18,30 @@ from py_trees.behaviour import Behaviour
 from py_trees.common import Status
 
 from doremi_bt.clock import TIME_EPSILON_S, ManualClock, SimClock
-from doremi_bt.episode import Episode, EpisodeLimits, pre_order
-from doremi_bt.plan import Constraint
+from doremi_bt.context import ReplanRefused
+from doremi_bt.detector import Verdict, ask_detector, detector_confirmations
+from doremi_bt.episode import Episode, EpisodeLimits
+from doremi_bt.errors import ConfigError, DetectorError
+from doremi_bt.history import History
+from doremi_bt.plan import Constraint, Feedback
 from doremi_bt.planner import Planner, ScriptedPlanner
 from doremi_bt.registry import STRATEGIES
 from doremi_bt.symbolic import SYMBOLIC_SKILLS, SymbolicOracle, SymbolicWorld
-from doremi_bt.tree import EpisodeTree
+from doremi_bt.tree import EpisodeTree, pre_order
+from doremi_bt.world import Observation
+from doremi_bt.world_check import WorldConformanceError, check_world
 
 __all__ = [
+    "BareContext",
     "ManualClock",
     "ScriptedDetector",
     "ScriptedPlanner",
     "SimClock",
     "SymbolicOracle",
     "SymbolicWorld",
+    "WorldConformanceError",
     "assert_statuses",
+    "check_world",
     "make_symbolic_episode",
     "node",
     "statuses",
@@ -55,7 +65,8 @@ class ScriptedDetector:
     """Answers from a script: ``{"The robot is holding red block": [True, True, False]}`` says No the
     third time that constraint is asked (matched ignoring case); afterwards, and for unscripted
     constraints, ``default``. ``fail_from_s={"...": 1.5}`` says No from 1.5 s of sim time on (the
-    observation's ``t_s``), whatever the script says.
+    observation's ``time_s``, which every ``doremi_bt.world.Observation`` has), whatever the
+    script says.
     Every call is kept in ``calls`` as ``(time or None, [constraint texts])``."""
 
     def __init__(
@@ -71,7 +82,13 @@ class ScriptedDetector:
         self.asked: dict[str, int] = {}
 
     def detect(self, observation: Any, constraints: Sequence[Constraint]) -> list[bool | float]:
-        self.calls.append((getattr(observation, "t_s", None), [c.text for c in constraints]))
+        t_s = observation.time_s if isinstance(observation, Observation) else None
+        if t_s is None and self.fail_from_s:
+            raise DetectorError(
+                "ScriptedDetector(fail_from_s=...) needs an observation with time_s; "
+                f"got {type(observation).__name__}"
+            )
+        self.calls.append((t_s, [c.text for c in constraints]))
         answers: list[bool | float] = []
         for constraint in constraints:
             key = _key(constraint.text)
@@ -79,7 +96,6 @@ class ScriptedDetector:
             self.asked[key] = count + 1
             script = self.script.get(key, [])
             answer = script[count] if count < len(script) else self.default
-            t_s = getattr(observation, "t_s", None)
             if key in self.fail_from_s and t_s is not None and t_s >= self.fail_from_s[key] - TIME_EPSILON_S:
                 answer = False
             answers.append(answer)
@@ -87,6 +103,89 @@ class ScriptedDetector:
 
     def __repr__(self) -> str:
         return f"ScriptedDetector({len(self.script)} scripted constraints, {len(self.calls)} calls)"
+
+
+@dataclass(frozen=True)
+class TimeOnly:
+    """The observation a ``BareContext`` without a world shows its detector: just the time."""
+
+    time_s: float
+
+
+class BareContext:
+    """A ``RunContext`` without an episode, to tick a subtree by hand:
+
+        context = BareContext(ScriptedDetector(), ManualClock())
+        setup_subtree(parallel, context=context, clock=context.clock)
+
+    Detector calls see ``world.observe()`` (or only the time, without a world); events are kept
+    in ``events``; a replan request is kept in ``replans`` and refused once ``max_replans`` are
+    spent."""
+
+    def __init__(
+        self,
+        detector: Any = None,
+        clock: Any = None,
+        *,
+        world: Any = None,
+        oracle: Any = None,
+        max_replans: int = 10,
+    ) -> None:
+        self.detectors = {"detector": detector, "oracle": oracle}
+        self.clock = clock if clock is not None else ManualClock()
+        self.world = world
+        self.max_replans = max_replans
+        self.events: list[dict[str, Any]] = []
+        self.replans: list[tuple[tuple[Feedback, ...], str, bool]] = []
+        self._history = History()
+
+    @property
+    def now_s(self) -> float:
+        return float(self.clock.now_s)
+
+    @property
+    def history(self) -> History:
+        return self._history
+
+    def has_source(self, source: str) -> bool:
+        return self.detectors.get(source) is not None
+
+    def ask(
+        self, constraints: Sequence[Constraint], source: str = "detector", purpose: str = "(scene)"
+    ) -> list[Verdict]:
+        detector = self.detectors.get(source)
+        if detector is None:
+            raise ConfigError(f"this BareContext has no {source}; pass {source}=...")
+        observation = self.world.observe() if self.world is not None else TimeOnly(self.now_s)
+        verdicts = ask_detector(detector, observation, constraints, purpose, self.now_s)
+        self.emit(
+            "detector_query",
+            source=source,
+            step=purpose,
+            answers={c.text: str(v) for c, v in zip(constraints, verdicts, strict=True)},
+        )
+        return verdicts
+
+    def confirmations(self, source: str = "detector") -> int:
+        return detector_confirmations(self.detectors[source])
+
+    def scene_constraints(self) -> Sequence[Constraint]:
+        return self.world.describable_constraints() if self.world is not None else ()
+
+    def emit(self, kind: str, **fields: Any) -> None:
+        event = {"kind": kind, **fields, "t_s": fields.get("t_s", round(self.now_s, 6))}
+        self._history.observe(event)
+        self.events.append(event)
+
+    def request_replan(self, feedback: Sequence[Feedback], reason: str, recovery: bool = True) -> int:
+        if recovery and sum(1 for _, _, r in self.replans if r) >= self.max_replans:
+            raise ReplanRefused(f"replanning budget of {self.max_replans} replans exhausted ({reason})")
+        self.replans.append((tuple(feedback), reason, recovery))
+        self._history.attach_feedback(tuple(feedback))
+        return len(self.replans)
+
+    def __repr__(self) -> str:
+        return f"BareContext({len(self.events)} events, {len(self.replans)} replans)"
 
 
 def make_symbolic_episode(

@@ -8,8 +8,11 @@ from typing import Any
 
 import py_trees
 from py_trees.behaviour import Behaviour
+from py_trees.common import Status
 
 from doremi_bt.errors import DoremiError
+
+STATUS_LETTER = {Status.RUNNING: "R", Status.SUCCESS: "S", Status.FAILURE: "F", Status.INVALID: "-"}
 
 PlanChangeHandler = Callable[["EpisodeTree", str], None]
 
@@ -19,6 +22,14 @@ def setup_subtree(root: Behaviour, **kwargs: Any) -> None:
     handler, so it works in worker threads and processes."""
     for node in root.iterate():
         node.setup(**kwargs)
+
+
+def pre_order(root: Behaviour, depth: int = 0) -> list[tuple[int, Behaviour]]:
+    """Every node under ``root`` with its depth, parents before children."""
+    nodes = [(depth, root)]
+    for child in root.children:
+        nodes.extend(pre_order(child, depth + 1))
+    return nodes
 
 
 class EpisodeTree:
@@ -34,7 +45,6 @@ class EpisodeTree:
         self.pending: tuple[Behaviour, str] | None = None
         self.setup_kwargs: dict[str, Any] = {}
         self.plan_changed: list[PlanChangeHandler] = []
-        self.swaps = 0
 
     @property
     def root(self) -> Behaviour:
@@ -65,7 +75,6 @@ class EpisodeTree:
         if not self.tree.replace_subtree(self.plan.id, plan):
             raise DoremiError(f"plan subtree {self.plan.name!r} is no longer in the tree")
         self.plan = plan
-        self.swaps += 1
         for handler in self.plan_changed:
             handler(self, reason)
 

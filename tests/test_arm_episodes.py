@@ -21,7 +21,7 @@ def running_skill(episode):
 def run_with_trigger(spec, trigger, detector=None):
     """Run an episode, calling ``trigger(episode, skill)`` before every tick; ``detector`` replaces
     the spec's."""
-    episode, task = build_episode(spec)
+    episode, _ = build_episode(spec)
     try:
         if detector is not None:
             episode.detector = detector
@@ -33,7 +33,7 @@ def run_with_trigger(spec, trigger, detector=None):
             episode.step_world()
         return episode, episode.finalise()
     finally:
-        task.close(episode.world)
+        episode.world.close()
 
 
 def test_a_drop_during_place_is_caught_within_one_period_and_aborts_the_motion():

@@ -15,7 +15,7 @@ from doremi_bt.plan import Constraint
 from doremi_bt.planner import ScriptedPlanner
 from doremi_bt.skill import SkillLeaf, SkillRegistry
 from doremi_bt.symbolic import SymbolicWorld
-from doremi_bt.testing import ScriptedDetector, assert_statuses, make_symbolic_episode, node
+from doremi_bt.testing import BareContext, ScriptedDetector, assert_statuses, make_symbolic_episode, node
 from trees.doremi import DoReMi
 
 TWO_STEPS = """
@@ -60,7 +60,7 @@ def _parallel_with(condition_factory, synchronise):
         policy=ParallelPolicy.SuccessOnSelected([skill], synchronise=synchronise),
         children=[skill, condition],
     )
-    monitor.bind(detector=detector, clock=clock)
+    monitor.bind(context=BareContext(detector, clock))
     for _ in range(10):  # 2 s of ticks at 0.2 s
         parallel.tick_once()
         clock.advance(0.2)
@@ -82,7 +82,7 @@ def test_verdict_is_held_between_queries():
     clock = ManualClock()
     detector = ScriptedDetector({"c": [True, False]})
     monitor = StepMonitor([Constraint("c")], "step", period_s=0.2)
-    monitor.bind(detector=detector, clock=clock)
+    monitor.bind(context=BareContext(detector, clock))
     condition = ConstraintCondition(Constraint("c"), monitor)
     for t in (0.0, 0.05, 0.1, 0.15):
         clock.now_s = t

@@ -290,7 +290,7 @@ def test_dataset_config_rejects_an_empty_set() -> None:
 
 
 def test_shift_augmentation_moves_each_image_with_its_mask() -> None:
-    from doremi_bt.vlm.train import shifted
+    from doremi_bt.vlm.vision_stage import shifted
 
     rng = np.random.default_rng(0)
     masks = rng.integers(-1, 6, size=(16, 24, 24)).astype(np.int8)
@@ -348,7 +348,7 @@ def test_the_train_command_defaults_are_the_train_configs() -> None:
     import argparse
 
     from doremi_bt.vlm.cli import add_commands
-    from doremi_bt.vlm.train import TrainConfig
+    from doremi_bt.vlm.train_config import TrainConfig
 
     parser = argparse.ArgumentParser()
     add_commands(parser.add_subparsers())
@@ -366,7 +366,7 @@ def test_the_train_command_defaults_are_the_train_configs() -> None:
     [("vision_steps", -1, "integer >= 0"), ("language_lr", -1e-3, "number > 0"), ("joint_lr", 0.0, "> 0")],
 )
 def test_bad_train_config_values_name_what_is_accepted(field: str, value: float, accepted: str) -> None:
-    from doremi_bt.vlm.train import TrainConfig
+    from doremi_bt.vlm.train_config import TrainConfig
 
     with pytest.raises(ConfigError, match=f"{field}=.*accepted: .*{accepted}"):
         TrainConfig(train_set="a.npz", out_dir="m", **{field: value})
@@ -380,7 +380,8 @@ def test_scene_set_load_rejects_a_missing_file(tmp_path: Path) -> None:
 def test_a_few_training_steps_write_a_loadable_detector(
     tiny_scenes: tuple[Path, Path], tmp_path: Path
 ) -> None:
-    from doremi_bt.vlm.train import TrainConfig, tiny_config, train
+    from doremi_bt.vlm.train import train
+    from doremi_bt.vlm.train_config import TrainConfig, tiny_config
 
     config = tiny_config(
         TrainConfig(

@@ -20,7 +20,6 @@ KNOCK_KINDS = ("push", "topple")
 
 class _ArmTask(Task):
     skills = ARM_SKILLS
-    time_limit_s = 20.0
 
     def __init__(
         self,
@@ -74,7 +73,7 @@ class _ArmTask(Task):
     def knocked_block(self) -> str:
         return f"{self.config.block_colors[0]} block"
 
-    def oracle(self, world: Any, rng: np.random.Generator) -> Detector:
+    def oracle(self, world: Any) -> Detector:
         return ArmOracle()
 
 

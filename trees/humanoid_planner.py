@@ -24,7 +24,6 @@ INSTRUCTION_FORMS = (
     "Move the box from the sofa to the gray table",
     "Bring the apple, the banana and the bread to the dining table",
 )
-FINISH_LINE = "finish line"
 SIDESTEP = "3 m"
 NO_OBSTACLE = "There is no obstacle in front"
 FLOOR = "floor"  # where a dropped object is believed to be: the pick skill finds it

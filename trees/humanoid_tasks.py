@@ -88,7 +88,7 @@ class _HumanoidTask(Task):
         world.reset(rng)
         return world
 
-    def oracle(self, world: Any, rng: np.random.Generator) -> Detector:
+    def oracle(self, world: Any) -> Detector:
         return HumanoidOracle()
 
     def planner(self) -> Planner:

@@ -36,7 +36,6 @@ def retry_units(steps: Sequence[Step]) -> list[list[Step]]:
 class Retry(Strategy):
     name = "retry"
     title = "CLIPort (retry)"
-    replans = False
 
     def configure(self, max_attempts: int = 3, **options: Any) -> None:
         super().configure(**options)

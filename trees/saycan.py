@@ -12,7 +12,6 @@ from doremi_bt.strategy import Strategy, skill_leaf
 class SayCan(Strategy):
     name = "saycan"
     title = "SayCan"
-    replans = False
 
     def step_node(self, step: Step, index: int) -> Behaviour:
         leaf = skill_leaf(step, index, self.skills)

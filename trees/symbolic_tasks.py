@@ -56,7 +56,7 @@ class SymbolicStack(Task):
     def goal_reached(self, world: Any) -> bool:
         return stacked_in_order(world, self.order)
 
-    def oracle(self, world: Any, rng: np.random.Generator) -> Detector:
+    def oracle(self, world: Any) -> Detector:
         return SymbolicOracle()
 
 
@@ -87,5 +87,5 @@ class SymbolicPickPlace(Task):
     def goal_reached(self, world: Any) -> bool:
         return bool(world.observe().on("red block", "fixture"))
 
-    def oracle(self, world: Any, rng: np.random.Generator) -> Detector:
+    def oracle(self, world: Any) -> Detector:
         return SymbolicOracle()

@@ -14,7 +14,7 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -64,12 +64,6 @@ class StepChoice:
     generated: str | None  # the text after "[Constraint:", None for Done
     scoring_s: float
     generation_s: float
-
-
-@dataclass
-class _Batch:
-    input_ids: list[list[int]]
-    spans: list[tuple[int, int]] = field(default_factory=list)  # (start, end) of each continuation
 
 
 class HFPlanner:
@@ -280,8 +274,11 @@ def load_causal_lm(folder: str | Path, device: str | None = None) -> tuple[Any, 
     return model.to(chosen).eval(), tokenizer
 
 
-def make_hf_planner(argument: str, *, task: Any, model: str | None = None) -> HFPlanner:
-    """``--planner hf:DIR``; ``--model`` names a subfolder of DIR when given."""
+def make_hf_planner(
+    argument: str, *, task: Any, model: str | None = None, rng: Any = None
+) -> HFPlanner:
+    """``--planner hf:DIR``; ``--model`` names a subfolder of DIR when given. Decoding is greedy,
+    so ``rng`` (the episode's planner stream) is not drawn from."""
     if not argument.strip():
         raise ConfigError("the hf planner needs a model folder: --planner hf:/path/to/model")
     folder = Path(argument).expanduser()

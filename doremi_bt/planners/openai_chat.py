@@ -263,8 +263,11 @@ def _short(text: str) -> str:
     return text if len(text) <= _BODY_CHARS else text[:_BODY_CHARS] + "..."
 
 
-def make_openai_planner(argument: str, *, task: Any, model: str | None = None) -> OpenAIPlanner:
-    """``--planner openai:URL --model NAME``; checks the server before the episode."""
+def make_openai_planner(
+    argument: str, *, task: Any, model: str | None = None, rng: Any = None
+) -> OpenAIPlanner:
+    """``--planner openai:URL --model NAME``; checks the server before the episode. Replies are
+    asked at temperature 0, so ``rng`` (the episode's planner stream) is not drawn from."""
     actions = task.skills.actions()
     prompt = PromptTemplate.for_task(getattr(task, "name", "") or type(task).__name__.lower())
     planner = OpenAIPlanner(

@@ -12,7 +12,7 @@ from dataclasses import fields
 from typing import Any
 
 from doremi_bt.vlm.dataset import DEFAULT_IMAGE_SIZE_PX
-from doremi_bt.vlm.train import TrainConfig  # numpy only: torch is imported when training starts
+from doremi_bt.vlm.train_config import TrainConfig  # no torch: it is imported when training starts
 
 DEFAULT_TRAIN_SET = "out/vlm/train.npz"  # doremi-bt detector dataset writes here by default
 DEFAULT_HELDOUT_SET = "out/vlm/heldout.npz"

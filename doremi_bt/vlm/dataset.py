@@ -1,6 +1,6 @@
 """Rendered arm-world scenes labelled from the simulator's ground truth.
 
-The data types of a scene set; the arm world's generator is ``trees.detector_scenes`` (reached
+The data types of a scene set; the arm world's generator is ``robots.arm_scenes`` (reached
 through the ``doremi_bt.scene_sets`` registry, so this package never imports the simulator).
 Labels come from the oracle, never from the generator's intent, so they mean what the detector
 is judged on in the loop. Every scene carries:

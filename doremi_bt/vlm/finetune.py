@@ -93,7 +93,7 @@ def finetune(config: FinetuneConfig, echo: Any = print) -> FinetuneResult:
 
     from doremi_bt.vlm.detector import check_model_folder
     from doremi_bt.vlm.prompt import answer_token_ids
-    from doremi_bt.vlm.train import QuestionBank, train_joint
+    from doremi_bt.vlm.question_stages import QuestionBank, train_joint
 
     torch.set_num_threads(config.threads)
     folder = check_model_folder(config.model_dir)

@@ -121,6 +121,25 @@ def test_same_seed_same_calls_gives_bit_identical_state() -> None:
         assert not np.array_equal(first, episode(a, 6))
 
 
+def test_drop_and_knock_draws_do_not_shift_the_place_noise() -> None:
+    # One stream per kind of draw: holding a block for 40 more steps (a drop draw each) and a push
+    # leave the place-noise offset drawn afterwards as it was.
+    config = ArmWorldConfig(drop_prob_per_s=0.01, place_noise_cm=3.0)
+    with ArmWorld(config) as a, ArmWorld(config) as b:
+        a.reset(np.random.default_rng(7))
+        b.reset(np.random.default_rng(7))
+        for w in (a, b):
+            w.attach_to_suction("red block")
+        b.schedule_knock("green block", 0.5, "push")
+        for _ in range(40):
+            b.step()
+        assert b.held_object() == "red block"  # so all 40 drop draws happened
+        assert [d.kind for d in b.disturbances] == ["push"]
+        offset = a.sample_place_offset("red block", "brown block")
+        assert np.linalg.norm(offset) > 0.0
+        np.testing.assert_array_equal(offset, b.sample_place_offset("red block", "brown block"))
+
+
 # ---------------------------------------------------------------- names
 def test_unknown_names_list_the_known_ones(world: ArmWorld) -> None:
     world.reset(np.random.default_rng(0))

@@ -150,6 +150,33 @@ def test_pick_failure_draws_from_the_generator():
         assert w.disturbances[-1].kind == "pick_failure"
 
 
+def test_drop_draws_do_not_shift_the_pick_failures():
+    # One stream per kind of draw: carrying the box for a few periods after each pick (a drop draw
+    # each) leaves the outcomes of the later picks as they were.
+    config = HumanoidWorldConfig(
+        places=(PlaceSpec("a", (1.0, 0.0)),),
+        objects=(ObjectSpec("box", "a"),),
+        drop_prob_per_s=0.5,
+        pick_fail_prob=0.5,
+    )
+
+    def picks(w, carry_periods):
+        w.reset(np.random.default_rng(12))
+        outcomes = []
+        for _ in range(12):
+            outcomes.append(w.attach("box"))
+            for _ in range(carry_periods if outcomes[-1] else 0):
+                w.walk_towards((100.0, 0.0))
+                w.step()
+            w.drop_held()
+        return outcomes
+
+    with HumanoidWorld(config) as w:
+        first = picks(w, 0)
+        assert first == picks(w, 5)
+    assert True in first and False in first
+
+
 def test_an_obstacle_appears_ahead_and_the_oracle_and_camera_see_it():
     config = HumanoidWorldConfig(obstacle_at_x_m=(4.0,))
     oracle = HumanoidOracle()

@@ -389,13 +389,13 @@ class EpisodeFrames:
             questions.extend(label_questions(world, index, present, split, self.rng, per_scene, asked=asked))
 
         while len(images) < count:
-            episode, task = build_episode(self._spec())
+            episode, _ = build_episode(self._spec())
             try:
                 episode.detector = _FrameRecorder(episode.detector, keep)
                 episode.build()
                 episode.run()
             finally:
-                task.close(episode.world)
+                episode.world.close()
             self.episodes += 1
         return images, masks, supports, questions
 

@@ -1,0 +1,228 @@
+"""Stages 2 and 3 of the training recipe: learning the yes/no questions.
+
+2. **Language** (``train_language``): the vision tower is frozen and its features are cached once
+   for the whole set; the query tokens, Q-Former, projection and OPT learn the questions, scored
+   exactly as the detector scores them (Yes-minus-No log-odds of the next token).
+3. **Joint** (``train_joint``): everything is tuned together at a low rate, several questions
+   sharing each image's vision pass; LoRA fine-tuning (``doremi_bt.vlm.finetune``) runs the same
+   loop.
+
+An optional auxiliary head makes query token k state what block ``COLORS[k]`` rests on.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from doremi_bt.vlm.dataset import COLORS, SUPPORT_CLASSES, SceneSet
+from doremi_bt.vlm.optim import adamw, warmup_cosine
+from doremi_bt.vlm.pixels import pixels_from_uint8
+from doremi_bt.vlm.prompt import encode_questions, question_for
+from doremi_bt.vlm.train_config import TrainConfig
+from doremi_bt.vlm.vision_stage import shifted
+
+
+class QuestionBank:
+    """The questions of a scene set, tokenised once: rows of ids, masks, labels and scene indices."""
+
+    def __init__(self, scenes: SceneSet, tokenizer: Any, model_config: Any) -> None:
+        import torch
+
+        texts = [question_for(q.text) for q in scenes.questions]
+        ids, mask = encode_questions(
+            tokenizer,
+            texts,
+            model_config.num_query_tokens,
+            model_config.image_token_index,
+            tokenizer.pad_token_id,
+        )
+        self.input_ids = torch.tensor(ids)
+        self.attention_mask = torch.tensor(mask)
+        self.labels = torch.tensor([q.label for q in scenes.questions], dtype=torch.float32)
+        self.scene = torch.tensor([q.scene for q in scenes.questions], dtype=torch.long)
+
+    def __len__(self) -> int:
+        return int(self.labels.shape[0])
+
+
+def image_features_from_vision(model: Any, vision_embeds: Any) -> Any:
+    """Q-Former + projection on precomputed vision-tower outputs (BLIP-2's get_image_features, step 2-3)."""
+    import torch
+    from transformers.models.blip_2.modeling_blip_2 import BaseModelOutputWithVisionQformerOutputs
+
+    query = model.query_tokens.expand(vision_embeds.shape[0], -1, -1)
+    mask = torch.ones(vision_embeds.shape[:-1], dtype=torch.long)
+    out = model.qformer(query_embeds=query, encoder_hidden_states=vision_embeds, encoder_attention_mask=mask)
+    return BaseModelOutputWithVisionQformerOutputs(
+        pooler_output=model.language_projection(out[0]), qformer_outputs=out
+    )
+
+
+def cached_vision_features(model: Any, processor: Any, images: np.ndarray, chunk: int = 256) -> Any:
+    """The frozen vision tower's outputs for every image, computed once, in float16 (N, T, hidden)."""
+    import torch
+
+    with torch.no_grad():
+        # Each chunk is halved as it comes: float32 chunks of a 168k-image set need 5.6 GB more.
+        chunks = [
+            model.vision_model(
+                pixel_values=pixels_from_uint8(images[i : i + chunk], processor)
+            ).last_hidden_state.half()
+            for i in range(0, len(images), chunk)
+        ]
+        return torch.cat(chunks)
+
+
+def query_support_head(model: Any, seed: int) -> Any:
+    import torch
+
+    if model.config.num_query_tokens < len(COLORS):
+        return None  # too few query tokens for one per colour: no auxiliary loss
+    hidden = model.config.qformer_config.hidden_size
+    head = torch.nn.Linear(hidden, len(SUPPORT_CLASSES))
+    with torch.no_grad():
+        head.weight.copy_(
+            torch.randn(head.weight.shape, generator=torch.Generator().manual_seed(seed + 2)) * 0.02
+        )
+        head.bias.zero_()
+    return head
+
+
+def query_support_loss(head: Any, features: Any, supports: Any) -> Any:
+    """Query token k states what block COLORS[k] rests on: an organised image side for the LM to read."""
+    import torch
+
+    query_out = features.qformer_outputs[0][:, : len(COLORS)]
+    return torch.nn.functional.cross_entropy(head(query_out).flatten(0, 1), supports.flatten())
+
+
+def train_language(
+    model: Any,
+    processor: Any,
+    bank: QuestionBank,
+    scenes: SceneSet,
+    config: TrainConfig,
+    log: Callable[[str], None],
+    yes_no: tuple[list[int], list[int]],
+    checkpoint: Callable[[str], None],
+) -> Any:
+    """Stage 2 with the vision tower frozen; returns the auxiliary query head (or None) for stage 3."""
+    import torch
+
+    from doremi_bt.vlm.detector import score_questions
+
+    for parameter in model.vision_model.parameters():
+        parameter.requires_grad_(False)
+    cache = cached_vision_features(model, processor, scenes.images)
+    log(f"cached vision features {tuple(cache.shape)}")
+    query_head = query_support_head(model, config.seed)
+    supports = torch.from_numpy(scenes.supports)
+    parameters = [p for p in model.parameters() if p.requires_grad]
+    parameters += list(query_head.parameters()) if query_head is not None else []
+    optimizer = adamw(parameters, config.language_lr)
+    schedule = warmup_cosine(optimizer, config.language_steps)
+    rng = np.random.default_rng([config.seed, 2])
+    running = []
+    for step in range(config.language_steps):
+        rows = torch.from_numpy(rng.integers(0, len(bank), size=config.batch_questions))
+        scenes_in = bank.scene[rows]
+        unique, index = torch.unique(scenes_in, return_inverse=True)
+        features = image_features_from_vision(model, cache[unique].float())
+        log_odds = score_questions(
+            model, features, index, bank.input_ids[rows], bank.attention_mask[rows], *yes_no
+        )
+        loss = torch.nn.functional.binary_cross_entropy_with_logits(log_odds, bank.labels[rows])
+        if query_head is not None:
+            loss = loss + query_support_loss(query_head, features, supports[unique])
+        optimizer.zero_grad()
+        loss.backward()  # type: ignore[no-untyped-call]
+        torch.nn.utils.clip_grad_norm_(parameters, 1.0)
+        optimizer.step()
+        schedule.step()
+        running.append(
+            (
+                float(loss.detach()),
+                float(((log_odds.detach() > 0).float() == bank.labels[rows]).float().mean()),
+            )
+        )
+        if (step + 1) % config.log_every == 0:
+            loss_mean, acc = np.mean(running, axis=0)
+            log(f"language step {step + 1}/{config.language_steps}: loss {loss_mean:.4f}, accuracy {acc:.3f}")
+            running = []
+        if (step + 1) % config.checkpoint_every == 0:
+            checkpoint(f"language step {step + 1}")
+    for parameter in model.vision_model.parameters():
+        parameter.requires_grad_(True)
+    return query_head
+
+
+def train_joint(
+    model: Any,
+    processor: Any,
+    bank: QuestionBank,
+    scenes: SceneSet,
+    steps: int,
+    lr: float,
+    batch_images: int,
+    rng: np.random.Generator,
+    log: Callable[[str], None],
+    yes_no: tuple[list[int], list[int]],
+    label: str = "joint",
+    log_every: int = 100,
+    checkpoint: Callable[[str], None] | None = None,
+    checkpoint_every: int = 1000,
+    query_head: Any = None,
+    shift_px: int = 0,
+) -> None:
+    """End-to-end steps: ``batch_images`` images, all their questions, one vision pass per image
+    (each image shifted by up to ``shift_px`` pixels, as in stage 1)."""
+    import torch
+
+    from doremi_bt.vlm.detector import score_questions
+
+    by_scene: dict[int, list[int]] = {}
+    for row, scene in enumerate(bank.scene.tolist()):
+        by_scene.setdefault(scene, []).append(row)
+    scene_ids = np.array(sorted(by_scene))
+    parameters = [p for p in model.parameters() if p.requires_grad]
+    if query_head is not None:
+        parameters += list(query_head.parameters())
+    supports = torch.from_numpy(scenes.supports)
+    optimizer = adamw(parameters, lr)
+    schedule = warmup_cosine(optimizer, steps)
+    model.train()
+    running = []
+    for step in range(steps):
+        chosen = rng.choice(scene_ids, size=min(batch_images, len(scene_ids)), replace=False)
+        rows = torch.tensor([r for s in chosen for r in by_scene[int(s)]])
+        index = torch.tensor([i for i, s in enumerate(chosen) for _ in by_scene[int(s)]])
+        images, _ = shifted(scenes.images[chosen], scenes.masks[chosen], shift_px, rng)
+        pixels = pixels_from_uint8(images, processor)
+        features = model.get_image_features(pixel_values=pixels, return_dict=True)
+        log_odds = score_questions(
+            model, features, index, bank.input_ids[rows], bank.attention_mask[rows], *yes_no
+        )
+        loss = torch.nn.functional.binary_cross_entropy_with_logits(log_odds, bank.labels[rows])
+        if query_head is not None:
+            loss = loss + query_support_loss(query_head, features, supports[torch.from_numpy(chosen)])
+        optimizer.zero_grad()
+        loss.backward()  # type: ignore[no-untyped-call]
+        torch.nn.utils.clip_grad_norm_(parameters, 1.0)
+        optimizer.step()
+        schedule.step()
+        running.append(
+            (
+                float(loss.detach()),
+                float(((log_odds.detach() > 0).float() == bank.labels[rows]).float().mean()),
+            )
+        )
+        if (step + 1) % log_every == 0:
+            loss_mean, acc = np.mean(running, axis=0)
+            log(f"{label} step {step + 1}/{steps}: loss {loss_mean:.4f}, accuracy {acc:.3f}")
+            running = []
+        if checkpoint is not None and (step + 1) % checkpoint_every == 0:
+            checkpoint(f"{label} step {step + 1}")
+    model.eval()

@@ -1,0 +1,64 @@
+"""The settings of one training run (``TrainConfig``) and their checks; numpy-free, torch-free.
+
+The CLI builds its ``detector train`` defaults from these fields, so the CLI and the API share
+one recipe.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+from doremi_bt.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One training run; the same config and data give the same weights."""
+
+    train_set: str  # one .npz, or several comma-separated
+    out_dir: str
+    heldout_set: str | None = None
+    seed: int = 0
+    vision_steps: int = 12000  # stage 1 was still improving at 6000 (92.2% -> 94.2% support accuracy)
+    language_steps: int = 5000
+    joint_steps: int = 1000
+    batch_images: int = 48
+    batch_questions: int = 128
+    vision_lr: float = 1e-3
+    language_lr: float = 1e-3
+    joint_lr: float = 1e-4
+    threads: int = 1
+    log_every: int = 100
+    checkpoint_every: int = 1000
+    shift_px: int = 2  # stage-1 augmentation: random image shifts up to this many pixels
+    vision_from: str | None = None  # a model folder whose vision tower replaces stage 1 (resume)
+    resume_from: str | None = None  # a model folder to continue from: all weights, stage 1 skipped
+
+    def __post_init__(self) -> None:
+        for name in ("vision_steps", "language_steps", "joint_steps"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"{name}={getattr(self, name)!r}; accepted: an integer >= 0")
+        if not isinstance(self.shift_px, int) or not 0 <= self.shift_px <= 8:
+            raise ConfigError(f"shift_px={self.shift_px!r}; accepted: an integer 0..8")
+        for name in ("vision_lr", "language_lr", "joint_lr"):
+            value = getattr(self, name)
+            if not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:
+                raise ConfigError(f"{name}={value!r}; accepted: a number > 0")
+        for name in ("batch_images", "batch_questions", "threads", "log_every", "checkpoint_every"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"{name}={getattr(self, name)!r}; accepted: an integer >= 1")
+
+
+def tiny_config(config: TrainConfig) -> TrainConfig:
+    """A few steps of every stage (for tests)."""
+    return replace(
+        config,
+        vision_steps=3,
+        language_steps=3,
+        joint_steps=2,
+        batch_images=4,
+        batch_questions=8,
+        log_every=1,
+        checkpoint_every=1000,
+    )
