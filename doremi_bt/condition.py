@@ -60,10 +60,14 @@ class StepMonitor:
 
     def bind(self, **kwargs: Any) -> None:
         context = kwargs.get("context")
-        if not isinstance(context, RunContext) or not context.has_source(self.detector_key):
+        if not isinstance(context, RunContext):
             raise DoremiError(
-                f"constraint monitor of {self.step_label!r} needs setup(context=...) of an episode with a "
-                f"{self.detector_key}; got {sorted(kwargs)}"
+                f"constraint monitor of {self.step_label!r} needs setup(context=...) with a RunContext "
+                f"(doremi_bt.context); got {type(context).__name__} among {sorted(kwargs)}"
+            )
+        if not context.has_source(self.detector_key):
+            raise DoremiError(
+                f"constraint monitor of {self.step_label!r} needs a {self.detector_key}; the run has none"
             )
         self.context = context
         # A detector that misreads single frames may ask for agreeing "No" answers before a

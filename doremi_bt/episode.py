@@ -11,6 +11,7 @@ planner is told) and the ``RecordBuilder`` (the figures).
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -38,15 +39,15 @@ __all__ = ["Episode", "EpisodeLimits", "EpisodeRecord"]
 
 @dataclass(frozen=True)
 class EpisodeLimits:
-    """Bounds of one episode: control period, time limit and replanning budget."""
+    """Bounds of one episode: control period (None: the world's), time limit and replanning budget."""
 
-    control_dt_s: float = defaults.CONTROL_DT_S
+    control_dt_s: float | None = None
     time_limit_s: float = defaults.TIME_LIMIT_S
     max_replans: int = defaults.MAX_REPLANS
     max_plan_steps: int = defaults.MAX_PLAN_STEPS
 
     def __post_init__(self) -> None:
-        if not 0 < self.control_dt_s <= 1.0:
+        if self.control_dt_s is not None and not 0 < self.control_dt_s <= 1.0:
             raise ConfigError(f"control_dt_s must be in (0, 1] s, got {self.control_dt_s!r}")
         if not self.time_limit_s > 0:
             raise ConfigError(f"time_limit_s must be > 0 s, got {self.time_limit_s!r}")
@@ -82,8 +83,13 @@ class Episode:
         self.strategy = strategy
         self.detector = detector
         self.oracle = oracle
-        self.limits = limits or EpisodeLimits(control_dt_s=world.control_dt_s)
-        self.clock: Clock = clock if clock is not None else SimClock(self.limits.control_dt_s)
+        limits = limits or EpisodeLimits()
+        if limits.control_dt_s is None:
+            limits = dataclasses.replace(limits, control_dt_s=world.control_dt_s)
+        assert limits.control_dt_s is not None
+        self.limits = limits
+        self.control_dt_s: float = limits.control_dt_s
+        self.clock: Clock = clock if clock is not None else SimClock(self.control_dt_s)
         self.events = events if events is not None else EventLog()
         self.seed = seed
         self.goal_check = goal_check
@@ -148,25 +154,16 @@ class Episode:
             self._succeed()
         elif root == Status.FAILURE:
             self.fail(self.failure_reason or f"the tree failed at {self._failing_node()}")
-        elif self.clock.now_s + self.limits.control_dt_s > self.limits.time_limit_s + TIME_EPSILON_S:
+        elif self.clock.now_s + self.control_dt_s > self.limits.time_limit_s + TIME_EPSILON_S:
             self.fail(f"time limit of {self.limits.time_limit_s:g} s reached")
             self._halt_tree()
         return self.finished
 
     def step_world(self) -> None:
         """Advance the world and the clock by one control period."""
-        self.world.step(self.limits.control_dt_s)
-        self.clock.advance(self.limits.control_dt_s)
-        disturbances = self.world.disturbances
-        for disturbance in disturbances[self._seen_disturbances :]:
-            self.emit(
-                "disturbance",
-                t_s=round(disturbance.t_s, 6),
-                what=disturbance.kind,
-                obj=disturbance.obj,
-                description=disturbance.description,
-            )
-        self._seen_disturbances = len(disturbances)
+        self.world.step(self.control_dt_s)
+        self.clock.advance(self.control_dt_s)
+        self._flush_disturbances()
 
     def run(self) -> EpisodeRecord:
         while not self.tick():
@@ -180,7 +177,13 @@ class Episode:
 
     def finalise(self) -> EpisodeRecord:
         ticks = self.tree.count if self.tree is not None else 0
-        return self.recorder.finish(exec_time_s=self.clock.now_s, ticks=ticks, steps=self.history.lines())
+        self._flush_disturbances()
+        return self.recorder.finish(
+            exec_time_s=self.clock.now_s,
+            ticks=ticks,
+            steps=self.history.lines(),
+            failure_reason=self.failure_reason,
+        )
 
     @property
     def record(self) -> EpisodeRecord:
@@ -192,6 +195,9 @@ class Episode:
         return self.clock.now_s
 
     def emit(self, kind: str, **fields: Any) -> None:
+        if kind != "disturbance":
+            # A world may record one mid-tick (a slip as a place releases): log it first.
+            self._flush_disturbances()
         fields.setdefault("t_s", round(self.clock.now_s, 6))
         event = {"kind": kind, **fields}
         self.history.observe(event)
@@ -253,6 +259,16 @@ class Episode:
         return number
 
     # -- internals ------------------------------------------------------------------------------
+    def _flush_disturbances(self) -> None:
+        disturbances = self.world.disturbances
+        fresh = disturbances[self._seen_disturbances :]
+        self._seen_disturbances = len(disturbances)
+        for disturbance in fresh:
+            fields = dataclasses.asdict(disturbance)
+            fields["what"] = fields.pop("kind")
+            fields["t_s"] = round(disturbance.t_s, 6)
+            self.emit("disturbance", **fields)
+
     def _source(self, source: str, required: bool = True) -> Detector | None:
         if source not in SOURCES:
             raise ConfigError(f"detector source must be one of {SOURCES}, got {source!r}")

@@ -13,8 +13,6 @@ from doremi_bt.facts import Fact, parse_fact
 from doremi_bt.plan import Feedback, Step
 from doremi_bt.planner import ExecutedStep, Outcome
 
-SKILL_OUTCOMES = ("succeeded", "failed", "aborted")
-
 
 @dataclass(frozen=True)
 class Violation:
@@ -46,7 +44,9 @@ class History:
         kind = event["kind"]
         if kind == "skill_started":
             label = str(event["step"])
-            step = self._planned.get(label, Step(str(event.get("skill", label)), ()))
+            # A leaf the episode did not compile (a bare subtree, a custom strategy's own leaf) is
+            # known by its skill and arguments only.
+            step = self._planned.get(label) or Step(str(event["skill"]), tuple(event.get("args", ())))
             self.steps.append(ExecutedStep(step, "running"))
             self.labels.append(label)
         elif kind == "skill_ended":

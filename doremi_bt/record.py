@@ -4,7 +4,6 @@ observe a tree's status changes): the loop only emits events, and the figures fo
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -78,13 +77,14 @@ class RecordBuilder:
         before = [t for t in self._disturbance_times if t <= now_s + TIME_EPSILON_S]
         return round(now_s - max(before), 6) if before else None
 
-    def finish(self, *, exec_time_s: float, ticks: int, steps: list[str]) -> EpisodeRecord:
+    def finish(
+        self, *, exec_time_s: float, ticks: int, steps: list[str], failure_reason: str | None
+    ) -> EpisodeRecord:
+        """The record as it stands; ``failure_reason`` is the episode's, for one that has not ended."""
+        if failure_reason is not None:
+            self.record.failure_reason = failure_reason
         self.record.exec_time_s = round(exec_time_s, 6)
         self.record.ticks = ticks
         self.record.steps = steps
         return self.record
 
-
-def rounded_fields(fields: Mapping[str, Any]) -> dict[str, Any]:
-    """Floats rounded to the µs/µm the logs keep."""
-    return {k: (round(v, 6) if isinstance(v, float) else v) for k, v in fields.items()}

@@ -130,7 +130,6 @@ def build_episode(spec: RunSpec, events: EventLog | None = None) -> tuple[Episod
         limits = EpisodeLimits(
             time_limit_s=spec.time_limit_s if spec.time_limit_s is not None else task.time_limit_s,
             max_replans=spec.max_replans,
-            control_dt_s=world.control_dt_s,
         )
     except DoremiError:
         world.close()

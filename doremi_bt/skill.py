@@ -62,7 +62,7 @@ class SkillLeaf(py_trees.behaviour.Behaviour):  # type: ignore[misc]
         self._engaged = True
         self.started_s = self.clock.now_s if self.clock is not None else None
         if self.context is not None:
-            self.context.emit("skill_started", step=self.step_label, skill=self.name)
+            self.context.emit("skill_started", step=self.step_label, skill=self.skill, args=list(self.args))
         self.start()
 
     def terminate(self, new_status: Status) -> None:
@@ -77,7 +77,7 @@ class SkillLeaf(py_trees.behaviour.Behaviour):  # type: ignore[misc]
         """The ``skill_ended`` event: the outcome, the skill's message, and on a failure what the
         robot's own sensors state (the replan's feedback gives those)."""
         outcome = OUTCOMES.get(new_status, "aborted")
-        fields: dict[str, Any] = {"step": self.step_label, "skill": self.name, "outcome": outcome}
+        fields: dict[str, Any] = {"step": self.step_label, "skill": self.skill, "outcome": outcome}
         if self.feedback_message:
             fields["message"] = self.feedback_message
         if outcome == "failed":

@@ -153,9 +153,9 @@ class BareContext:
     def ask(
         self, constraints: Sequence[Constraint], source: str = "detector", purpose: str = "(scene)"
     ) -> list[Verdict]:
-        detector = self.detectors.get(source)
-        if detector is None:
-            raise ConfigError(f"this BareContext has no {source}; pass {source}=...")
+        detector = self._detector(source)
+        if not constraints:
+            return []
         observation = self.world.observe() if self.world is not None else TimeOnly(self.now_s)
         verdicts = ask_detector(detector, observation, constraints, purpose, self.now_s)
         self.emit(
@@ -163,17 +163,27 @@ class BareContext:
             source=source,
             step=purpose,
             answers={c.text: str(v) for c, v in zip(constraints, verdicts, strict=True)},
+            satisfied={c.text: v.satisfied for c, v in zip(constraints, verdicts, strict=True)},
         )
         return verdicts
 
     def confirmations(self, source: str = "detector") -> int:
-        return detector_confirmations(self.detectors[source])
+        return detector_confirmations(self._detector(source))
+
+    def _detector(self, source: str) -> Any:
+        detector = self.detectors.get(source)
+        if detector is None:
+            raise ConfigError(
+                f"this BareContext has no {source!r}; accepted sources: detector=..., oracle=..."
+            )
+        return detector
 
     def scene_constraints(self) -> Sequence[Constraint]:
         return self.world.describable_constraints() if self.world is not None else ()
 
     def emit(self, kind: str, **fields: Any) -> None:
-        event = {"kind": kind, **fields, "t_s": fields.get("t_s", round(self.now_s, 6))}
+        fields.setdefault("t_s", round(self.now_s, 6))
+        event = {"kind": kind, **fields}
         self._history.observe(event)
         self.events.append(event)
 

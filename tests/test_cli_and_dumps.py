@@ -12,9 +12,9 @@ import pytest
 from doremi_bt import dumps
 from doremi_bt.cli import main
 from doremi_bt.dumps import dot_text, write_tree_dumps
-from doremi_bt.episode import pre_order
 from doremi_bt.events import read_events
 from doremi_bt.testing import make_symbolic_episode
+from doremi_bt.tree import pre_order
 
 PLAN = """(1) Pick the red block, [Constraint: The robot is holding red block],
 (2) Place the red block on the brown block, [Constraint: The robot is holding red block, the red block is on the brown block: really],
