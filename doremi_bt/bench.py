@@ -40,6 +40,8 @@ ROW_FIELDS = (
     "replans",
     "detector_queries",
     "aborts",
+    "false_aborts",
+    "settled_s",
     "ticks",
     "failure_reason",
     "violations",

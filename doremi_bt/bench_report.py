@@ -8,6 +8,7 @@ successful episodes, then mean ± std over seeds, shown where the mean success r
 
 from __future__ import annotations
 
+import json
 import math
 from collections import defaultdict
 from collections.abc import Mapping, Sequence
@@ -69,6 +70,9 @@ class Summary:
     seeds: int
     episodes: int
     crashed: int
+    aborts: int = 0
+    false_aborts: int = 0  # aborts on a violation the world did not bear out
+    latencies_s: tuple[float, ...] = ()  # [s] per true abort, from the world change to the abort
 
 
 def _truthy(value: Any) -> bool:
@@ -85,8 +89,12 @@ def summarise(rows: Sequence[Mapping[str, Any]]) -> dict[tuple[str, str, str], S
     result = {}
     for key, seeds in by_seed.items():
         rates, times = [], []
-        episodes = crashed = 0
+        episodes = crashed = aborts = false_aborts = 0
+        latencies: list[float] = []
         for seed_rows in seeds.values():
+            aborts += sum(_count(r.get("aborts")) for r in seed_rows)
+            false_aborts += sum(_count(r.get("false_aborts")) for r in seed_rows)
+            latencies += [float(x) for r in seed_rows for x in _json_list(r.get("reaction_latencies_s"))]
             wins = [r for r in seed_rows if _truthy(r["success"])]
             rates.append(100.0 * len(wins) / len(seed_rows))
             if wins:
@@ -101,8 +109,59 @@ def summarise(rows: Sequence[Mapping[str, Any]]) -> dict[tuple[str, str, str], S
             len(seeds),
             episodes,
             crashed,
+            aborts,
+            false_aborts,
+            tuple(latencies),
         )
     return result
+
+
+def _count(value: Any) -> int:
+    try:
+        return int(float(value))
+    except (TypeError, ValueError):  # a crashed row, or one written before the column existed
+        return 0
+
+
+def _json_list(value: Any) -> list[Any]:
+    if isinstance(value, list):
+        return value
+    try:
+        parsed = json.loads(value) if value else []
+    except (TypeError, ValueError):
+        return []
+    return parsed if isinstance(parsed, list) else []
+
+
+def abort_table(grid: Grid, rows: Sequence[Mapping[str, Any]]) -> str:
+    """Per setting and strategy that aborts: aborts (false ones: the constraint held in the world)
+    and the median reaction latency, from the world change that made the constraint false."""
+    stats = summarise(rows)
+    strategies = [s for s in grid.strategies if any(k[2] == s and v.aborts for k, v in stats.items())]
+    if not strategies:
+        return ""
+    head = ["task", "disturbance"]
+    for strategy in strategies:
+        title = grid.strategy_titles.get(strategy, strategy)
+        head += [f"aborts (false) {title}", f"latency {title} [s]"]
+    lines = [
+        "Aborts per setting (false aborts: the violated constraint held in the world) and the median",
+        "reaction latency over true aborts, from the change that made the constraint false.",
+        "",
+        "| " + " | ".join(head) + " |",
+        "|" + "---|" * len(head),
+    ]
+    for setting in grid.settings:
+        cells = [setting.task, setting.disturbance]
+        for strategy in strategies:
+            summary = stats.get((setting.task, setting.disturbance, strategy))
+            if summary is None:
+                cells += ["–", "–"]
+                continue
+            cells.append(f"{summary.aborts} ({summary.false_aborts})")
+            cells.append(f"{np.median(summary.latencies_s):.2f}" if summary.latencies_s else "–")
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
 
 
 def _cell(mean: float | None, std: float | None, digits: int) -> str:

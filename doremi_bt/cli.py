@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from doremi_bt.bench import KEY_FIELDS, iter_settings, make_jobs, read_rows, run_sweep
-from doremi_bt.bench_report import markdown_table, write_plots
+from doremi_bt.bench_report import abort_table, markdown_table, write_plots
 from doremi_bt.defaults import DETECTOR_PERIOD_S, MAX_REPLANS
 from doremi_bt.dumps import GRAPHVIZ_HINT, graphviz_available, write_tree_dumps
 from doremi_bt.errors import DoremiError
@@ -26,6 +26,7 @@ from doremi_bt.vlm import cli as vlm_cli
 EXIT_FAILED_EPISODE = 1
 EXIT_BAD_INPUT = 2
 # CLI flag -> task option; only flags the user gives are passed, and the task rejects what it lacks.
+# The time flags pass one number as a float, several ("3.0,6.5") as text the task parses and checks.
 TASK_FLAGS = {
     "blocks": "blocks",
     "order": "order",
@@ -94,10 +95,12 @@ def _parser() -> argparse.ArgumentParser:
     run_cmd.add_argument("--order", help="stack order, e.g. 'blue,red,green' (stack)")
     run_cmd.add_argument("--ik", help="IK back-end: pinocchio | mink (arm tasks)")
     run_cmd.add_argument("--camera-size-px", type=int, help="detector camera image size (arm tasks)")
-    run_cmd.add_argument("--knock-at", type=float, metavar="S", help="knock the tower over at S seconds")
-    run_cmd.add_argument("--knock-kind", help="push | topple (arm tasks)")
     run_cmd.add_argument(
-        "--drop-at", type=float, metavar="S", help="drop the held block at S seconds (arm tasks)"
+        "--knock-at", metavar="S[,S...]", help="knock the tallest tower at these seconds, e.g. 3.0,6.5"
+    )
+    run_cmd.add_argument("--knock-kind", help="push | topple: every knock's kind (arm tasks)")
+    run_cmd.add_argument(
+        "--drop-at", metavar="S[,S...]", help="drop the held block at these seconds, e.g. 2.0,4.2"
     )
     run_cmd.add_argument("--strategy-option", action="append", default=[], metavar="KEY=VALUE")
     run_cmd.add_argument(
@@ -145,6 +148,9 @@ def _run(args: argparse.Namespace) -> int:
     task_options = {
         option: getattr(args, flag) for flag, option in TASK_FLAGS.items() if getattr(args, flag) is not None
     }
+    for option in ("knock_at_s", "drop_at_s"):
+        if isinstance(task_options.get(option), str):
+            task_options[option] = _value(task_options[option])
     task_options.update(_options(args.task_option))
     spec = RunSpec(
         task=args.task,
@@ -168,13 +174,15 @@ def _run(args: argparse.Namespace) -> int:
     for line in format_timeline(read_events(out / "events.jsonl")):
         print(line)
     result = "SUCCESS" if record.success else f"FAILURE ({record.failure_reason})"
+    settled = f" (the goal then held {record.settled_s:.2f} s, the robot idle)" if record.settled_s else ""
     print(
-        f"result: {result} in {record.exec_time_s:.2f} s of sim time; {record.replans} replan(s), "
-        f"{record.detector_queries} detector queries, {len(record.violations)} violation(s)"
+        f"result: {result}: the plan ended at {record.exec_time_s:.2f} s of sim time{settled}; "
+        f"{record.replans} replan(s), {record.detector_queries} detector queries, "
+        f"{len(record.violations)} violation(s), {record.false_aborts} false abort(s)"
     )
     if record.reaction_latencies_s:
         print(
-            "reaction latency (world change -> skill aborted): "
+            "reaction latency (the violated constraint became false -> skill aborted): "
             + ", ".join(f"{x:.2f} s" for x in record.reaction_latencies_s)
         )
     print(
@@ -254,7 +262,8 @@ def _bench(args: argparse.Namespace) -> int:
     wall_s = time.perf_counter() - start
     keys = {job.key for job in jobs}
     rows = [r for r in read_rows(path) if tuple(r[k] for k in KEY_FIELDS) in keys]
-    table = markdown_table(grid, rows)
+    aborts = abort_table(grid, rows)
+    table = markdown_table(grid, rows) + ("\n" + aborts if aborts else "")
     (out / "table.md").write_text(table, encoding="utf-8")
     plots = write_plots(grid, rows, out)
     print(table)

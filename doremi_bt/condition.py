@@ -176,10 +176,9 @@ class ConstraintCondition(py_trees.behaviour.Behaviour):  # type: ignore[misc]
         self.violation = Violation(self.constraint.text, self.monitor.now_s, self.monitor.step_label)
         self.feedback_message = f"violated: {verdict}"
         assert self.monitor.context is not None
-        ended = skill.ended_facts() if skill is not None else frozenset()  # no longer meant to hold
-        latest = {
-            c.text: v.satisfied for c, v in self.monitor.verdicts.items() if parse_fact(c.text) not in ended
-        }
+        # Every constraint's latest verdict, those the skill ended on purpose too: after a place
+        # released its block, "the robot is not holding red block" is what the planner must hear.
+        latest = {c.text: v.satisfied for c, v in self.monitor.verdicts.items()}
         self.monitor.context.emit(
             "violation", step=self.violation.step, constraint=self.violation.constraint, latest=latest
         )

@@ -14,7 +14,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NoReturn
 
 from py_trees.behaviour import Behaviour
 from py_trees.common import Status
@@ -26,25 +26,30 @@ from doremi_bt.detector import Detector, Verdict, ask_detector, detector_confirm
 from doremi_bt.errors import ConfigError, DoremiError
 from doremi_bt.events import EventLog
 from doremi_bt.history import History, Violation
-from doremi_bt.plan import Constraint, Feedback, Step, render_plan
+from doremi_bt.no_progress import NoProgressGuard
+from doremi_bt.plan import Constraint, Feedback, Step, render_action, render_plan
 from doremi_bt.planner import Planner, rollout
 from doremi_bt.record import EpisodeRecord, RecordBuilder
 from doremi_bt.skill import SkillLeaf
 from doremi_bt.strategy import Strategy, step_label
 from doremi_bt.tree import STATUS_LETTER, EpisodeTree, pre_order
-from doremi_bt.world import World, require_world
+from doremi_bt.truth import Judgement, TruthWatch
+from doremi_bt.world import Disturbance, World, require_world
 
 __all__ = ["Episode", "EpisodeLimits", "EpisodeRecord"]
 
 
 @dataclass(frozen=True)
 class EpisodeLimits:
-    """Bounds of one episode: control period (None: the world's), time limit and replanning budget."""
+    """Bounds of one episode: control period (None: the world's), time limit, replanning budget,
+    and how long the goal must go on holding after the plan ends (``settle_s``, the robot idle)."""
 
     control_dt_s: float | None = None
     time_limit_s: float = defaults.TIME_LIMIT_S
     max_replans: int = defaults.MAX_REPLANS
     max_plan_steps: int = defaults.MAX_PLAN_STEPS
+    settle_s: float = defaults.SETTLE_S
+    max_repeats: int = defaults.MAX_REPEATS  # a step failing the same way, nothing changed
 
     def __post_init__(self) -> None:
         if self.control_dt_s is not None and not 0 < self.control_dt_s <= 1.0:
@@ -55,6 +60,10 @@ class EpisodeLimits:
             raise ConfigError(f"max_replans must be an integer >= 0, got {self.max_replans!r}")
         if not (isinstance(self.max_plan_steps, int) and self.max_plan_steps >= 1):
             raise ConfigError(f"max_plan_steps must be an integer >= 1, got {self.max_plan_steps!r}")
+        if not (isinstance(self.max_repeats, int) and self.max_repeats >= 1):
+            raise ConfigError(f"max_repeats must be an integer >= 1, got {self.max_repeats!r}")
+        if not 0 <= self.settle_s <= 60:
+            raise ConfigError(f"settle_s must be in [0, 60] s, got {self.settle_s!r}")
 
 
 class Episode:
@@ -95,6 +104,8 @@ class Episode:
         self.goal_check = goal_check
         self.history = History()
         self.recorder = RecordBuilder(task_name or task, strategy.name, seed)
+        self.no_progress = NoProgressGuard()
+        self._replanned_at = 0  # history entries before the last replan
         self.recoveries = 0  # recovery replans, against the budget
         self.failure_reason: str | None = None
         self.finished = False
@@ -102,6 +113,12 @@ class Episode:
         self.tree: EpisodeTree | None = None
         self._seen_disturbances = 0
         self._nodes: list[Behaviour] = []
+        self._plan_done_s: float | None = None  # [s] when the tree succeeded; the goal then settles
+        self._pending_recorded = False
+        self._watched_constraints: list[Constraint] = []
+        # Ground truth beside the detector, for the latency and false-abort figures.
+        self.truth = TruthWatch(oracle, world) if oracle is not None else None
+        self._last_judgement: tuple[float, Judgement | None] | None = None
 
     # -- the figures, as the record builder keeps them ------------------------------------------
     @property
@@ -142,6 +159,9 @@ class Episode:
         assert self.tree is not None
         if self.finished:
             return True
+        if self._plan_done_s is not None:
+            self._check_settled()
+            return self.finished
         try:
             self.tree.tick()
         except DoremiError as error:
@@ -164,6 +184,8 @@ class Episode:
         self.world.step(self.control_dt_s)
         self.clock.advance(self.control_dt_s)
         self._flush_disturbances()
+        if self.truth is not None:
+            self.truth.update(self._watched_constraints, self.clock.now_s)
 
     def run(self) -> EpisodeRecord:
         while not self.tick():
@@ -178,8 +200,13 @@ class Episode:
     def finalise(self) -> EpisodeRecord:
         ticks = self.tree.count if self.tree is not None else 0
         self._flush_disturbances()
+        if self.finished and not self._pending_recorded:
+            self._pending_recorded = True
+            ended = f"the episode ended at {self.clock.now_s:.2f} s, before it was due"
+            for due in self.world.pending_disturbances:
+                self._emit_disturbance(dataclasses.replace(due, skipped=ended))
         return self.recorder.finish(
-            exec_time_s=self.clock.now_s,
+            exec_time_s=self.clock.now_s if self._plan_done_s is None else self._plan_done_s,
             ticks=ticks,
             steps=self.history.lines(),
             failure_reason=self.failure_reason,
@@ -199,9 +226,14 @@ class Episode:
             # A world may record one mid-tick (a slip as a place releases): log it first.
             self._flush_disturbances()
         fields.setdefault("t_s", round(self.clock.now_s, 6))
+        if kind == "violation":
+            fields.update(self._judge(str(fields["constraint"])))
+        elif kind == "skill_ended" and fields.get("outcome") == "aborted":
+            fields.update(self._abort_figures())
         event = {"kind": kind, **fields}
         self.history.observe(event)
         self.recorder.observe(event)
+        self.no_progress.observe(event)
         event.pop("kind")
         self.events.emit(kind, **event)
 
@@ -237,15 +269,19 @@ class Episode:
 
     def request_replan(self, feedback: Sequence[Feedback], reason: str, recovery: bool = True) -> int:
         assert self.tree is not None
+        given = tuple(feedback)
+        if recovery and self.recoveries >= self.limits.max_replans:
+            said = "; ".join(f.text for f in given)
+            self._refuse(
+                f"replanning budget of {self.limits.max_replans} replans exhausted "
+                f"({reason}{': ' + said if said else ''})"
+            )
+        feedback = given + self._no_progress_note(given, recovery)
         if recovery:
-            if self.recoveries >= self.limits.max_replans:
-                self.failure_reason = (
-                    f"replanning budget of {self.limits.max_replans} replans exhausted ({reason})"
-                )
-                raise ReplanRefused(self.failure_reason)
             self.recoveries += 1
-        self.history.attach_feedback(tuple(feedback))
-        steps = self._plan(tuple(feedback))
+        self.history.attach_feedback(feedback)
+        self._replanned_at = len(self.history)
+        steps = self._plan(feedback)
         number = self.replans + 1
         start = len(self.history) + 1
         self.tree.request_plan(self._compile(steps, start), f"replan-{number}")
@@ -259,15 +295,72 @@ class Episode:
         return number
 
     # -- internals ------------------------------------------------------------------------------
+    def _refuse(self, reason: str) -> NoReturn:
+        self.failure_reason = reason
+        raise ReplanRefused(reason)
+
+    def _no_progress_note(self, feedback: tuple[Feedback, ...], recovery: bool) -> tuple[Feedback, ...]:
+        """Tell the planner when the step it chose failed again the same way with nothing changed,
+        and refuse the replan after ``max_repeats`` such failures in a row."""
+        last = self.history.last
+        if last is None:
+            return ()
+        action = render_action(last.step, self.strategy.skills.actions())
+        since = self.history.steps[self._replanned_at :]
+        moved_on = any(entry.outcome == "succeeded" for entry in since[:-1])
+        repeats = self.no_progress.repeats(
+            action, last.outcome, feedback, recovery=recovery, moved_on=moved_on
+        )
+        if repeats >= self.limits.max_repeats:
+            said = "; ".join(f.text for f in feedback) or "no feedback"
+            message = self.history.last_message if last.outcome == "failed" else ""
+            self._refuse(
+                f"no progress: {action!r} {last.outcome} {repeats} times in a row with the same report "
+                f"({said})" + (f"; the skill said: {message}" if message else "")
+            )
+        if repeats < 2:
+            return ()
+        return (
+            Feedback(f"{action} {last.outcome} {repeats} times in a row with nothing changed", "Progress"),
+        )
+
+    def _judge(self, constraint: str) -> dict[str, Any]:
+        """What the world says of a violation: its latency from the change that made the constraint
+        false, or a false alarm; nothing without an oracle or for a sentence it cannot read."""
+        judgement = self.truth.judge(Constraint(constraint), self.clock.now_s) if self.truth else None
+        self._last_judgement = (self.clock.now_s, judgement)
+        if judgement is None:
+            return {}
+        if judgement.false_alarm:
+            return {"false_alarm": True}
+        return {"false_alarm": False, "latency_s": judgement.latency_s}
+
+    def _abort_figures(self) -> dict[str, Any]:
+        """An abort caused by a violation at this instant carries its reaction latency, or is
+        marked a false abort when the world bore the violation out not."""
+        if self._last_judgement is None:
+            return {}
+        at_s, judgement = self._last_judgement
+        if abs(at_s - self.clock.now_s) > TIME_EPSILON_S or judgement is None:
+            return {}
+        if judgement.false_alarm:
+            return {"false_abort": True}
+        return {"reaction_latency_s": judgement.latency_s}
+
     def _flush_disturbances(self) -> None:
         disturbances = self.world.disturbances
         fresh = disturbances[self._seen_disturbances :]
         self._seen_disturbances = len(disturbances)
         for disturbance in fresh:
-            fields = dataclasses.asdict(disturbance)
-            fields["what"] = fields.pop("kind")
-            fields["t_s"] = round(disturbance.t_s, 6)
-            self.emit("disturbance", **fields)
+            self._emit_disturbance(disturbance)
+
+    def _emit_disturbance(self, disturbance: Disturbance) -> None:
+        fields = dataclasses.asdict(disturbance)
+        fields["what"] = fields.pop("kind")  # "kind" names the event
+        fields["t_s"] = round(disturbance.t_s, 6)
+        if not disturbance.skipped:
+            del fields["skipped"]
+        self.emit("disturbance", **fields)
 
     def _source(self, source: str, required: bool = True) -> Detector | None:
         if source not in SOURCES:
@@ -282,17 +375,46 @@ class Episode:
         return rollout(self.planner, self.task, history, feedback, self.limits.max_plan_steps)
 
     def _compile(self, steps: Sequence[Step], start: int) -> Behaviour:
+        """The plan subtree; its constraints are watched in the world from now on."""
+        for constraint in (c for step in steps for c in step.constraints):
+            if constraint not in self._watched_constraints:
+                self._watched_constraints.append(constraint)
         skills = self.strategy.skills
         self.history.expect({step_label(s, i, skills): s for i, s in enumerate(steps, start=start)})
         return self.strategy.plan_tree(steps, start_index=start)
 
     def _succeed(self) -> None:
-        if self.goal_check is not None and not self.goal_check(self.world):
+        """The plan has finished: with a goal check, the goal must hold now and go on holding for
+        ``settle_s`` with the robot idle (a tower already falling is no success)."""
+        if self.goal_check is None:
+            self._end_successfully(settled_s=0.0)
+            return
+        if not self.goal_check(self.world):
             self.fail("the plan finished but the task's goal check failed")
             return
+        self._plan_done_s = self.clock.now_s
+        if self.limits.settle_s <= TIME_EPSILON_S:
+            self._end_successfully(settled_s=0.0)
+        else:
+            self.emit("settling", until_s=round(self._plan_done_s + self.limits.settle_s, 6))
+
+    def _check_settled(self) -> None:
+        assert self._plan_done_s is not None and self.goal_check is not None
+        waited = self.clock.now_s - self._plan_done_s
+        if not self.goal_check(self.world):
+            since = self._plan_done_s - TIME_EPSILON_S
+            changes = [d.description for d in self.world.disturbances if d.happened and d.t_s >= since]
+            self.fail(
+                f"the goal held when the plan finished at {self._plan_done_s:.2f} s but not {waited:.2f} s "
+                "later, the robot idle" + (f" ({'; '.join(changes)})" if changes else "")
+            )
+        elif waited >= self.limits.settle_s - TIME_EPSILON_S:
+            self._end_successfully(settled_s=round(waited, 6))
+
+    def _end_successfully(self, settled_s: float) -> None:
         self.finished = True
         self.success = True
-        self.emit("episode_end", success=True)
+        self.emit("episode_end", success=True, settled_s=settled_s)
 
     def fail(self, reason: str) -> None:
         self.finished = True

@@ -20,6 +20,8 @@ _PATTERNS: tuple[tuple[str, re.Pattern[str]], ...] = (
     ("in", re.compile(rf"^{_ARTICLE}{_NAME}\s+is\s+(not\s+)?in(?:side)?\s+{_ARTICLE}{_NAME}$")),
     ("at", re.compile(rf"^{_ARTICLE}robot\s+is\s+(not\s+)?at\s+{_ARTICLE}{_NAME}$")),
     ("path_clear", re.compile(rf"^{_ARTICLE}path\s+in\s+front\s+is\s+(not\s+)?clear$")),
+    # Upright (a humanoid that has not fallen): "is standing", "is not standing"; "has fallen" negates.
+    ("standing", re.compile(rf"^{_ARTICLE}robot\s+(?:is\s+(not\s+)?(?:standing|upright)|(has\s+fallen))$")),
     # The paper's wording of the same fact: "no obstacle in front" holds, "an obstacle" violates it.
     (
         "obstacle",
@@ -35,6 +37,7 @@ FACT_FORMS = (
     "The robot is at the <place>",
     "The path in front is clear",
     "There is no obstacle in front",
+    "The robot is standing",
 )
 
 
@@ -63,6 +66,8 @@ class Fact:
             return f"the robot is {neg}at the {self.args[0]}"
         if self.predicate == "path_clear":
             return "there is an obstacle in front" if self.negated else "there is no obstacle in front"
+        if self.predicate == "standing":
+            return f"the robot is {neg}standing"
         return f"{neg}{self.predicate}({', '.join(self.args)})"
 
 
@@ -78,6 +83,8 @@ def parse_fact(sentence: str) -> Fact | None:
             return Fact(predicate, (groups[1].strip(),), negated=groups[0] is not None)
         if predicate == "path_clear":
             return Fact(predicate, (), negated=groups[0] is not None)
+        if predicate == "standing":
+            return Fact(predicate, (), negated=groups[0] is not None or groups[1] is not None)
         if predicate == "obstacle":
             return Fact("path_clear", (), negated=groups[0] != "no")
         return Fact(predicate, (groups[0].strip(), groups[2].strip()), negated=groups[1] is not None)

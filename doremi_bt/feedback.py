@@ -41,6 +41,11 @@ def step_failure_feedback(
     return feedback
 
 
+def step_state_feedback(seen: Iterable[tuple[Constraint, bool]]) -> Feedback | None:
+    """What the detector sees of an interrupted step's constraints (a periodic replan cut it off)."""
+    return _joined(state_clause(c.text, held) for c, held in seen)
+
+
 def success_check_feedback(checked: Iterable[tuple[Constraint, bool]]) -> Feedback | None:
     """Inner Monologue's success detector at a step's end."""
     return _joined((state_clause(c.text, held) for c, held in checked), "Success detector")

@@ -31,6 +31,7 @@ class History:
         self.labels: list[str] = []  # the step label of each entry of ``steps``
         self.violations: list[Violation] = []
         self.sensed_at_failure: frozenset[Fact] = frozenset()  # from the last failed skill
+        self.last_message = ""  # what the last skill that ended said (a failure's cause)
         self._planned: dict[str, Step] = {}
         self._reported = 0  # violations already given to the planner
         self._latest: dict[str, bool] = {}  # last verdicts on the violated steps' other constraints
@@ -52,6 +53,7 @@ class History:
         elif kind == "skill_ended":
             outcome = event["outcome"]
             self._set_outcome(str(event["step"]), outcome)
+            self.last_message = str(event.get("message", ""))
             sensed = (parse_fact(s) for s in event.get("sensed", ()))
             self.sensed_at_failure = frozenset(f for f in sensed if f is not None)
         elif kind == "violation":

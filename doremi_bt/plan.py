@@ -25,7 +25,7 @@ EXPECTED_FORM = (
 )
 # Characters that delimit the format and so cannot appear inside its fields.
 _RESERVED = frozenset("[]\n\r")
-FEEDBACK_SOURCES = ("Detector feedback", "Success detector", "Scene description")
+FEEDBACK_SOURCES = ("Detector feedback", "Success detector", "Scene description", "Progress")
 DONE_WORDS = ("done", "finished", "task complete")
 
 

@@ -7,8 +7,6 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
-from doremi_bt.clock import TIME_EPSILON_S
-
 
 @dataclass
 class EpisodeRecord:
@@ -18,12 +16,15 @@ class EpisodeRecord:
     strategy: str
     seed: int | None
     success: bool = False
-    exec_time_s: float = 0.0
+    exec_time_s: float = 0.0  # [s] when the plan ended (the settling time is not included)
+    settled_s: float = 0.0  # [s] how long the goal was seen to go on holding after that
     replans: int = 0
     detector_queries: int = 0
     violations: list[dict[str, Any]] = field(default_factory=list)
+    # [s] per abort: from the world change that made the violated constraint false to the abort
     reaction_latencies_s: list[float] = field(default_factory=list)
     aborts: int = 0
+    false_aborts: int = 0  # aborts on a violation the world did not bear out (the constraint held)
     ticks: int = 0
     failure_reason: str | None = None
     steps: list[str] = field(default_factory=list)
@@ -34,48 +35,37 @@ class EpisodeRecord:
 
 
 class RecordBuilder:
-    """Keeps an ``EpisodeRecord`` up to date from the events it observes.
-
-    It also measures each abort's reaction latency (from the world event behind the violation
-    that caused it) and writes it onto the ``skill_ended`` event, so the log carries it too.
-    """
+    """Keeps an ``EpisodeRecord`` up to date from the events it observes. The episode judges each
+    violation against ground truth before it emits it (``latency_s`` or ``false_alarm``) and marks
+    the abort it causes (``reaction_latency_s`` or ``false_abort``)."""
 
     def __init__(self, task: str, strategy: str, seed: int | None) -> None:
         self.record = EpisodeRecord(task, strategy, seed)
-        self._disturbance_times: list[float] = []
 
     def observe(self, event: dict[str, Any]) -> None:
         record, kind = self.record, event["kind"]
         if kind == "detector_query" and event.get("source") == "detector":
             record.detector_queries += 1
         elif kind == "violation":
+            judged: dict[str, Any] = {k: event[k] for k in ("false_alarm", "latency_s") if k in event}
             record.violations.append(
-                {"t_s": event["t_s"], "step": event["step"], "constraint": event["constraint"]}
+                {"t_s": event["t_s"], "step": event["step"], "constraint": event["constraint"], **judged}
             )
         elif kind == "disturbance":
             fields = {k: v for k, v in event.items() if k not in ("kind", "what")}
             record.disturbances.append({"t_s": fields.pop("t_s"), "kind": event["what"], **fields})
-            self._disturbance_times.append(float(event["t_s"]))
         elif kind == "skill_ended" and event["outcome"] == "aborted":
             record.aborts += 1
-            latency = self._reaction_latency(float(event["t_s"]))
-            if latency is not None:
-                record.reaction_latencies_s.append(latency)
-                event["reaction_latency_s"] = latency
+            if "reaction_latency_s" in event:
+                record.reaction_latencies_s.append(float(event["reaction_latency_s"]))
+            if event.get("false_abort"):
+                record.false_aborts += 1
         elif kind == "replan":
             record.replans += 1
         elif kind == "episode_end":
             record.success = bool(event["success"])
             record.failure_reason = event.get("failure_reason")
-
-    def _reaction_latency(self, now_s: float) -> float | None:
-        """Time from the latest world event before the violation to ``now_s``, when the abort
-        comes from a violation called at this instant."""
-        violations = self.record.violations
-        if not violations or abs(float(violations[-1]["t_s"]) - now_s) > TIME_EPSILON_S:
-            return None
-        before = [t for t in self._disturbance_times if t <= now_s + TIME_EPSILON_S]
-        return round(now_s - max(before), 6) if before else None
+            record.settled_s = float(event.get("settled_s", 0.0))
 
     def finish(
         self, *, exec_time_s: float, ticks: int, steps: list[str], failure_reason: str | None

@@ -15,6 +15,7 @@ from doremi_bt.facts import parse_fact
 from doremi_bt.feedback import (
     scene_feedback,
     step_failure_feedback,
+    step_state_feedback,
     success_check_feedback,
     violation_feedback,
 )
@@ -73,6 +74,17 @@ def failed_step_feedback(context: RunContext) -> Feedback:
     return step_failure_feedback(history.last_label or "(no step)", sensed.values(), seen)
 
 
+def interrupted_step_feedback(context: RunContext) -> Feedback | None:
+    """What the detector sees now of the constraints of a step that was cut off (a periodic replan),
+    so the planner knows, e.g., whether the block it was carrying is still held."""
+    last = context.history.last
+    if last is None or last.outcome != "aborted" or not context.has_source("detector"):
+        return None
+    constraints = list(last.step.constraints)
+    verdicts = context.ask(constraints, "detector", "interrupted step")
+    return step_state_feedback((c, v.satisfied) for c, v in zip(constraints, verdicts, strict=True))
+
+
 def _positive(sentence: str) -> Any:
     fact = parse_fact(sentence)
     return fact.positive() if fact is not None else None
@@ -104,12 +116,15 @@ class Replan(ContextNode):
         if not feedback and last is not None and last.outcome == "failed":
             reason = "step failed"
             feedback.append(failed_step_feedback(context))
+        scene = describe_scene(context, self.source) if self.describe_scene else None
         if not reason:
             reason = "periodic"
-        if self.describe_scene:
-            scene = describe_scene(context, self.source)
-            if scene is not None:
-                feedback.append(scene)
+            # Without a scene description the planner must still hear what the cut-off step left.
+            interrupted = interrupted_step_feedback(context) if scene is None else None
+            if interrupted is not None:
+                feedback.append(interrupted)
+        if scene is not None:
+            feedback.append(scene)
         return self.replan(feedback, reason, recovery=reason != "periodic")
 
 

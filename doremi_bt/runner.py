@@ -130,6 +130,7 @@ def build_episode(spec: RunSpec, events: EventLog | None = None) -> tuple[Episod
         limits = EpisodeLimits(
             time_limit_s=spec.time_limit_s if spec.time_limit_s is not None else task.time_limit_s,
             max_replans=spec.max_replans,
+            settle_s=task.settle_s,
         )
     except DoremiError:
         world.close()

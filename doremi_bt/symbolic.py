@@ -94,6 +94,13 @@ class SymbolicWorld:
             self.scheduled.remove(event)
             self._disturb(event[1], event[2])
 
+    @property
+    def pending_disturbances(self) -> list[Disturbance]:
+        return [
+            Disturbance(t_s, kind, obj, f"{kind} of {obj} scheduled")
+            for t_s, kind, obj in sorted(self.scheduled)
+        ]
+
     def observe(self) -> SymbolicState:
         return SymbolicState(self.time_s, self.held, tuple(sorted(self.support.items())))
 
@@ -145,15 +152,20 @@ class SymbolicWorld:
                 Disturbance(self.time_s, "slip", block, f"{block} slipped off the {receptacle}")
             )
 
+    def _skip(self, kind: str, obj: str, why: str) -> None:
+        self.disturbances.append(Disturbance(self.time_s, kind, obj, f"{kind} of {obj} skipped", why))
+
     def _disturb(self, kind: str, obj: str) -> None:
         if kind == "drop":
             if self.held != obj:
+                self._skip(kind, obj, f"{obj} was not held (held: {self.held or 'nothing'})")
                 return
             self.held = None
             self.support[obj] = TABLE
             self.disturbances.append(Disturbance(self.time_s, "drop", obj, f"{obj} dropped"))
             return
         if self.held == obj:
+            self._skip(kind, obj, f"{obj} was held")
             return
         toppled = [obj]  # the knocked block and everything resting on it
         for block in toppled:

@@ -19,6 +19,8 @@ class Task:
 
     name: ClassVar[str] = ""
     time_limit_s: float = defaults.TIME_LIMIT_S
+    # [s] how long the goal must go on holding after the plan ends (0: reaching it is an event)
+    settle_s: float = defaults.SETTLE_S
     skills: SkillRegistry
     instruction: str
 

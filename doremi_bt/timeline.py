@@ -1,6 +1,6 @@
 """A readable timeline of an episode from its event log: steps, the detector verdicts that
-mattered (the first on each constraint of a step, and every change), world disturbances, aborts,
-replans and the result."""
+mattered (the first on each constraint of a step, and every change), world disturbances (and the
+scheduled ones that could not happen, as "skipped: ... — why"), aborts, replans and the result."""
 
 from __future__ import annotations
 
@@ -30,7 +30,9 @@ def format_timeline(events: Iterable[dict[str, Any]]) -> list[str]:
             if outcome == "failed" and event.get("message"):
                 text += f" ({event['message']})"
             if "reaction_latency_s" in event:
-                text += f"  [reaction {event['reaction_latency_s']:.2f} s after the world changed]"
+                text += f"  [reaction {event['reaction_latency_s']:.2f} s after the constraint became false]"
+            if event.get("false_abort"):
+                text += "  [false abort: in the world the constraint held]"
             lines.append(_row(t, text))
         elif kind == "detector_query":
             for constraint, satisfied in event["satisfied"].items():
@@ -40,7 +42,11 @@ def format_timeline(events: Iterable[dict[str, Any]]) -> list[str]:
                     lines.append(_row(t, f"{source}: {constraint!r} -> {event['answers'][constraint]}"))
                 last_verdict[key] = satisfied
         elif kind == "violation":
-            lines.append(_row(t, f"VIOLATED {event['constraint']!r} during {event['step']}"))
+            truth = " (a false alarm: it held)" if event.get("false_alarm") else ""
+            lines.append(_row(t, f"VIOLATED {event['constraint']!r} during {event['step']}{truth}"))
+        elif kind == "disturbance" and event.get("skipped"):
+            what = event.get("what", "disturbance")
+            lines.append(_row(t, f"skipped: {what} at {t:.2f} s — {event['skipped']}"))
         elif kind == "disturbance":
             lines.append(_row(t, f"world: {event['description']}"))
         elif kind == "replan":
@@ -48,6 +54,9 @@ def format_timeline(events: Iterable[dict[str, Any]]) -> list[str]:
                 _row(t, f"replan #{event['number']} ({event['reason']}) {' '.join(event['feedback'])}")
             )
             lines.extend(f"             {line}" for line in str(event["plan"]).splitlines())
+        elif kind == "settling":
+            until = float(event["until_s"])
+            lines.append(_row(t, f"plan done; the goal must hold, the robot idle, until {until:.2f} s"))
         elif kind == "error":
             lines.append(_row(t, f"error: {event['message']}"))
         elif kind == "episode_end":

@@ -20,13 +20,18 @@ from doremi_bt.plan import Constraint
 
 @dataclass(frozen=True)
 class Disturbance:
-    """A world event the plan did not ask for (a drop, a knock, a fall): the reaction latency is
-    measured from its time."""
+    """A world event the plan did not ask for (a drop, a knock, a fall), or a scheduled one that
+    could not happen (``skipped`` says why: nothing was held, the episode had ended, ...)."""
 
-    t_s: float  # [s] sim time at which it fired
+    t_s: float  # [s] sim time at which it fired (or was due)
     kind: str  # the world's word for it: "drop", "push", "topple", "fall", ...
     obj: str  # what it happened to
     description: str
+    skipped: str = ""  # why it did not happen; empty when it did
+
+    @property
+    def happened(self) -> bool:
+        return not self.skipped
 
 
 @runtime_checkable
@@ -61,7 +66,13 @@ class World(Protocol):
 
     @property
     def disturbances(self) -> Sequence[Disturbance]:
-        """Every disturbance since the last reset, in order of time."""
+        """Every disturbance since the last reset, in order of time, skipped ones included."""
+        ...
+
+    @property
+    def pending_disturbances(self) -> Sequence[Disturbance]:
+        """Scheduled disturbances not yet due (``t_s`` the time they are due); an episode that ends
+        first records them as skipped."""
         ...
 
     def reset(self, rng: np.random.Generator) -> None:
@@ -89,6 +100,7 @@ WORLD_MEMBERS = (
     "control_dt_s",
     "time_s",
     "disturbances",
+    "pending_disturbances",
     "reset",
     "step",
     "observe",

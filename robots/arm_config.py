@@ -32,6 +32,14 @@ FIXTURE_TOP_Z_M = FIXTURE_THICKNESS_M  # [m]
 FIXTURE_NAME = "fixture"
 TABLE_TOP_IN_URDF_M = 0.625  # [m] top of pybullet_data's table.urdf above its origin
 TABLE_CENTRE_X_M = 0.35  # [m] the 1.5 m x 1.0 m table spans x ∈ [-0.4, 1.1], y ∈ [-0.5, 0.5]
+TABLE_X_M = (TABLE_CENTRE_X_M - 0.75, TABLE_CENTRE_X_M + 0.75)  # [m] the table top's extent
+TABLE_Y_M = (-0.5, 0.5)  # [m]
+TABLE_TOP_Z_M = 0.0  # [m] the table top is the world's z = 0
+# [m] horizontal distance from the base axis at which the tool, pointing down, reaches a block:
+# IK from HOME_Q converges out to ~0.89 m at the approach height of a block on the table, ~0.85 m
+# above a 4-block tower, and in to ~0.11 m (tests/robots/test_motions.py holds the bounds).
+ARM_REACH_M = 0.85
+ARM_MIN_REACH_M = 0.12
 PUSH_SPEED_M_S = 1.0  # [m/s] lateral speed a push gives a block
 TOPPLE_SPEED_M_S = 0.6  # [m/s] speed of the bottom block of a toppled tower; +this per level above
 STACK_XY_TOL_M = 0.03  # [m] blocks whose centres are this close in xy count as one tower

@@ -41,6 +41,9 @@ from robots.arm_config import (
     PHYSICS_HZ,
     PUSH_SPEED_M_S,
     STACK_XY_TOL_M,
+    TABLE_TOP_Z_M,
+    TABLE_X_M,
+    TABLE_Y_M,
     TOOL_DOWN_ROTATION,
     TOPPLE_SPEED_M_S,
     WORKSPACE_X_M,
@@ -53,26 +56,11 @@ from robots.assets import ur5_assets
 from robots.ik import IKSolver, Pose, make_ik
 from robots.pybullet_world import CameraObservation, CameraView, PybulletWorld
 
-__all__ = [
-    "BLOCK_COLORS",
-    "BLOCK_HALF_M",
-    "CAMERA_SIZE_PX",
-    "DISTURBANCE_KINDS",
-    "FIXTURE_HALF_M",
-    "FIXTURE_NAME",
-    "FIXTURE_TOP_Z_M",
-    "HOME_Q",
-    "KNOCK_KINDS",
-    "LAYOUT_X_M",
-    "LAYOUT_Y_M",
-    "PHYSICS_HZ",
-    "TOOL_DOWN_ROTATION",
-    "WORKSPACE_X_M",
-    "WORKSPACE_Y_M",
-    "ArmObservation",
-    "ArmWorld",
-    "ArmWorldConfig",
-    "Disturbance",
+__all__ = [  # the constants are re-exported for the code that imports them from here
+    "BLOCK_COLORS", "BLOCK_HALF_M", "CAMERA_SIZE_PX", "DISTURBANCE_KINDS", "FIXTURE_HALF_M",
+    "FIXTURE_NAME", "FIXTURE_TOP_Z_M", "HOME_Q", "KNOCK_KINDS", "LAYOUT_X_M", "LAYOUT_Y_M",
+    "PHYSICS_HZ", "TOOL_DOWN_ROTATION", "WORKSPACE_X_M", "WORKSPACE_Y_M",
+    "ArmObservation", "ArmWorld", "ArmWorldConfig", "Disturbance",
 ]
 
 
@@ -89,8 +77,12 @@ class _ArmStreams:
 @dataclass(frozen=True)
 class _Knock:
     at_s: float
-    obj: str
+    obj: str | None  # None: the world picks the top of the tallest tower when the knock fires
     kind: str
+
+    def pending(self) -> Disturbance:
+        what = self.obj or "the top block of the tallest tower (chosen when it fires)"
+        return Disturbance(self.at_s, self.kind, self.obj or "", f"{self.kind} of {what} scheduled")
 
 
 class ArmObservation(CameraObservation):
@@ -193,7 +185,9 @@ class ArmWorld(PybulletWorld[_ArmStreams]):
             self._drop_held()
         while self._drops and self._drops[0] <= self.time_s + 1e-9:
             self._drops.pop(0)
-            if self._suction.held is not None:
+            if self._suction.held is None:
+                self._record("drop", "", "scripted drop of the held block skipped", "nothing was held")
+            else:
                 self._drop_held()
         for _ in range(n_sub):
             while self._knocks and self._knocks[0].at_s <= self.time_s + 1e-9:
@@ -288,7 +282,7 @@ class ArmWorld(PybulletWorld[_ArmStreams]):
         self._suction.on = True
 
     def schedule_drop(self, at_s: float) -> None:
-        """Drop whatever is held at sim time ``at_s`` (a scripted drop, for tests and demos)."""
+        """Drop whatever is held at sim time ``at_s`` (a scripted drop); recorded skipped if nothing is."""
         if not at_s >= 0:
             raise ConfigError(f"schedule_drop(at_s={at_s!r}): accepted: a time >= 0 s")
         self._drops = sorted([*self._drops, float(at_s)])
@@ -367,34 +361,86 @@ class ArmWorld(PybulletWorld[_ArmStreams]):
         return float(pose.position[2] - BLOCK_HALF_M * np.abs(pose.rotation[2]).sum())
 
     # ------------------------------------------------------------------ disturbances
-    def schedule_knock(self, obj: str, at_s: float, kind: str = "push") -> None:
-        """Push ``obj`` sideways, or topple the tower it is part of, at sim time ``at_s``."""
+    def schedule_knock(self, obj: str | None, at_s: float, kind: str = "push") -> None:
+        """Push ``obj`` sideways, or topple the tower it is part of, at sim time ``at_s``; ``obj``
+        None: the top block of the tallest tower when the knock fires. A knock that cannot happen
+        then (the block is held, off the table, or a topple of a lone block) is recorded skipped."""
         self._require_reset()
         if kind not in KNOCK_KINDS:
             raise ConfigError(f"knock kind {kind!r} unknown; accepted: {list(KNOCK_KINDS)}")
-        if not self.is_block(obj):
+        if obj is not None and not self.is_block(obj):
             raise WorldError(f"only blocks can be knocked, not {obj!r}; blocks: {list(self._block_names)}")
         if not at_s >= 0.0:
             raise ConfigError(f"knock time at_s={at_s!r}: accepted: a time >= 0 s")
         self._knocks.append(_Knock(float(at_s), obj, kind))
         self._knocks.sort(key=lambda k: k.at_s)
 
+    @property
+    def pending_disturbances(self) -> list[Disturbance]:
+        """Scripted drops and knocks not yet due, in order of their due times (``t_s``)."""
+        drops = [Disturbance(t, "drop", "", "scripted drop of the held block scheduled") for t in self._drops]
+        return sorted([*drops, *(k.pending() for k in self._knocks)], key=lambda d: d.t_s)
+
+    def off_table(self, name: str) -> str:
+        """Why block ``name`` is off the table (below its top, or beyond its edges); "" if it is not."""
+        if not self.is_block(name) or self._suction.held == name:
+            return ""
+        x, y, z = self.object_position(name)
+        if z < TABLE_TOP_Z_M:
+            return f"{name} is off the table (z = {z:.2f} m)"
+        if not (TABLE_X_M[0] <= x <= TABLE_X_M[1] and TABLE_Y_M[0] <= y <= TABLE_Y_M[1]):
+            return f"{name} is off the table (x = {x:.2f} m, y = {y:.2f} m, beyond its edge)"
+        return ""
+
+    def _unknockable(self, obj: str) -> str:
+        return f"{obj} is held" if obj == self._suction.held else self.off_table(obj)
+
+    def tower_of(self, obj: str) -> list[str]:
+        """``obj`` and the blocks (not held, on the table) stacked in its column, bottom first."""
+        xy = self.object_position(obj)[:2]
+        members = [
+            b
+            for b in self._block_names
+            if b == obj
+            or (
+                not self._unknockable(b)
+                and np.linalg.norm(self.object_position(b)[:2] - xy) < STACK_XY_TOL_M
+            )
+        ]
+        return sorted(members, key=lambda b: self.object_position(b)[2])
+
+    def _knock_target(self, knock: _Knock) -> tuple[str, str]:
+        """The block the knock hits and, when it cannot happen, why not."""
+        if knock.obj is not None:
+            why = self._unknockable(knock.obj)
+            if not why and knock.kind == "topple" and len(self.tower_of(knock.obj)) == 1:
+                why = f"{knock.obj} stands alone: nothing to topple"
+            return knock.obj, why
+        free = [b for b in self._block_names if not self._unknockable(b)]
+        if not free:
+            return "", "no block to knock: " + "; ".join(self._unknockable(b) for b in self._block_names)
+        tallest = max((self.tower_of(b) for b in free), key=lambda t: (len(t), self.top_z(t[-1])))
+        if knock.kind == "topple" and len(tallest) == 1:
+            return "", "no tower to topple: every block on the table stands alone"
+        return tallest[-1], ""
+
     def _fire(self, knock: _Knock, rng: np.random.Generator) -> None:
         cid = self._cid
-        angle = rng.uniform(0.0, 2 * np.pi)
+        angle = rng.uniform(0.0, 2 * np.pi)  # drawn even when skipped: later knocks keep their draws
         direction = np.array([np.cos(angle), np.sin(angle), 0.0])
+        obj, why = self._knock_target(knock)
+        if why:
+            self._record(knock.kind, obj, f"{knock.kind} of {obj or 'a block'} skipped", why)
+            return
         if knock.kind == "push":
             velocity = PUSH_SPEED_M_S * direction
-            p.resetBaseVelocity(
-                self._scene.bodies[knock.obj], linearVelocity=velocity.tolist(), physicsClientId=cid
-            )
+            body = self._scene.bodies[obj]
+            p.resetBaseVelocity(body, linearVelocity=velocity.tolist(), physicsClientId=cid)
             self._record(
-                "push",
-                knock.obj,
-                f"{knock.obj} pushed at {PUSH_SPEED_M_S:.1f} m/s towards {np.degrees(angle):.0f} deg",
+                "push", obj, f"{obj} pushed at {PUSH_SPEED_M_S:.1f} m/s towards {np.degrees(angle):.0f} deg"
             )
             return
-        tower = self._tower_of(knock.obj)
+        tower = self.tower_of(obj)
         base_z = min(self.object_position(b)[2] for b in tower)
         spin = np.cross([0.0, 0.0, 1.0], direction) * 8.0  # [rad/s] tip the blocks over
         for block in tower:
@@ -406,19 +452,7 @@ class ArmWorld(PybulletWorld[_ArmStreams]):
                 angularVelocity=spin.tolist(),
                 physicsClientId=cid,
             )
-        self._record("topple", knock.obj, f"tower {tower} toppled towards {np.degrees(angle):.0f} deg")
-
-    def _tower_of(self, obj: str) -> list[str]:
-        """``obj`` and the blocks (not held) stacked in the same column, bottom first."""
-        xy = self.object_position(obj)[:2]
-        members = [
-            b
-            for b in self._block_names
-            if b != self._suction.held and np.linalg.norm(self.object_position(b)[:2] - xy) < STACK_XY_TOL_M
-        ]
-        if obj not in members:
-            members.append(obj)
-        return sorted(members, key=lambda b: self.object_position(b)[2])
+        self._record("topple", obj, f"tower {tower} toppled towards {np.degrees(angle):.0f} deg")
 
     def sample_place_offset(self, obj: str, receptacle: str) -> np.ndarray:
         """Draw the place-noise offset [m] (x, y) for placing ``obj`` on ``receptacle``; recorded."""
@@ -436,8 +470,8 @@ class ArmWorld(PybulletWorld[_ArmStreams]):
         )
         return offset
 
-    def _record(self, kind: str, obj: str, description: str) -> None:
-        self.disturbances.append(Disturbance(self.time_s, kind, obj, description))
+    def _record(self, kind: str, obj: str, description: str, skipped: str = "") -> None:
+        self.disturbances.append(Disturbance(self.time_s, kind, obj, description, skipped))
 
     # ------------------------------------------------------------------ camera
     def render_rgb(self) -> np.ndarray:

@@ -75,6 +75,11 @@ class CarryAssistant:
         p.resetBasePositionAndOrientation(body, position, orientation, physicsClientId=self._cid)
         p.resetBaseVelocity(body, torso.velocity_m_s.tolist(), (0, 0, 0), physicsClientId=self._cid)
 
+    def speed_of(self, name: str) -> float:
+        """[m/s] the object's linear speed (a dropped one is still falling or sliding when > 0)."""
+        velocity, _ = p.getBaseVelocity(self._objects[name].body, physicsClientId=self._cid)
+        return float(np.linalg.norm(velocity))
+
     def set_down(self, place: PlaceSpec) -> str:
         """Set the carried object at rest on the first free spot of ``place``; returns its name."""
         assert self.held is not None

@@ -8,9 +8,10 @@ Physics follows the locomotion policy's training set-up: one control period of 0
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from doremi_bt.errors import ConfigError
+from doremi_bt.world import Disturbance
 from robots.locomotion import LocomotionPolicy
 
 CONTROL_DT_S = 0.0165  # [s] the policy's control period
@@ -24,6 +25,7 @@ INITIAL_JOINT_NOISE_RAD = 0.1  # [rad] uniform start offset of every joint, as i
 RUN_UP_S = 1.5  # [s] the gait starts before the episode's time 0
 RUN_UP_ATTEMPTS = 5
 FALL_Z_M = 0.65  # [m] torso below this height: the humanoid has fallen
+STAND_Z_M = 0.8  # [m] a fallen torso back above this height: the humanoid is standing again
 CARRY_OFFSET_M = (0.35, 0.0, -0.15)  # [m] carried object's centre in the torso's yaw frame
 DROP_SPEED_M_S = 0.5  # [m/s] sideways speed a dropped object gets, away from the legs
 TABLE_HEIGHT_M = 0.7  # [m]
@@ -31,6 +33,8 @@ TABLE_HALF_M = 0.4  # [m] half side of a square table top
 ZONE_HALF_M = 0.9  # [m] half side of a square floor zone
 OBSTACLE_HALF_M = (0.3, 0.8, 0.75)  # [m] half extents (depth, width, height) of an obstacle
 OBSTACLE_AHEAD_M = 3.0  # [m] an obstacle appears this far ahead of the torso
+# What the detector says of an obstacle in front: the side of the heading its centre is on.
+OBSTACLE_SIDE_SENTENCES = ("The obstacle is on the left", "The obstacle is on the right")
 CAMERA_SIZE_PX = 64
 CAMERA_FOV_DEG = 70.0
 CAMERA_PITCH_DEG = -15.0  # the head camera looks slightly down
@@ -124,3 +128,35 @@ class HumanoidWorldConfig:
             raise ConfigError(f"drop_at_s={self.drop_at_s!r}: accepted: times >= 0 s")
         if not isinstance(self.camera_size_px, int) or not 16 <= self.camera_size_px <= 512:
             raise ConfigError(f"camera_size_px={self.camera_size_px!r}; accepted: integers 16..512")
+
+
+@dataclass
+class Schedule:
+    """The scripted events still to come in an episode: obstacles by the torso's x, drops by time."""
+
+    obstacle_x_m: list[float] = field(default_factory=list)  # [m] spawn one when the torso passes x
+    drops_s: list[float] = field(default_factory=list)  # [s] drop whatever is carried at t
+
+    def due_drops(self, time_s: float) -> int:
+        """Remove the drops due by ``time_s``; how many were."""
+        due = [t for t in self.drops_s if t <= time_s + 1e-9]
+        del self.drops_s[: len(due)]
+        return len(due)
+
+    def due_obstacles(self, x_m: float) -> int:
+        """Remove the obstacle triggers passed at ``x_m``; how many were."""
+        due = [x for x in self.obstacle_x_m if x <= x_m]
+        del self.obstacle_x_m[: len(due)]
+        return len(due)
+
+    def pending(self, now_s: float) -> list[Disturbance]:
+        """What is still to come: drops with the time they are due, obstacles (due by position,
+        not time) at ``now_s``."""
+        drops = [Disturbance(t, "drop", "(carried)", f"scripted drop at {t:g} s") for t in self.drops_s]
+        obstacles = [
+            Disturbance(
+                round(now_s, 6), "obstacle", "(ahead)", f"an obstacle once the torso passes x = {x:g} m"
+            )
+            for x in self.obstacle_x_m
+        ]
+        return drops + obstacles

@@ -10,19 +10,24 @@ from doremi_bt.facts import Fact
 from robots import humanoid_predicates as predicates
 from robots.humanoid_world import HumanoidObservation, HumanoidWorld
 
-JUDGED = ("holding", "on", "in", "at", "path_clear")
+JUDGED = ("holding", "on", "in", "at", "path_clear", "standing", "on (obstacle, left | right)")
+SIDES = ("left", "right")
 
 
 def evaluate(world: HumanoidWorld, fact: Fact) -> bool:
     """Truth of ``fact`` in ``world``; names outside the world raise ``UnknownNameError``."""
     if fact.predicate == "holding":
         value = predicates.holding(world, fact.args[0])
+    elif fact.predicate == "on" and fact.args[0] == "obstacle" and fact.args[1] in SIDES:
+        value = predicates.obstacle_side(world) == fact.args[1]  # "The obstacle is on the left"
     elif fact.predicate in ("on", "in"):
         value = predicates.on(world, *fact.args)
     elif fact.predicate == "at":
         value = predicates.at_place(world, fact.args[0])
     elif fact.predicate == "path_clear":
         value = predicates.path_clear(world)
+    elif fact.predicate == "standing":
+        value = predicates.standing(world)
     else:
         raise DetectorError(
             f"the humanoid oracle cannot judge {fact.predicate!r} facts; it judges {', '.join(JUDGED)}"
@@ -32,8 +37,9 @@ def evaluate(world: HumanoidWorld, fact: Fact) -> bool:
 
 class HumanoidOracle(FactOracle):
     """Answers "The robot is holding the box", "The box is on the gray table", "The robot is at
-    the shelf" and "There is no obstacle in front" from the simulator. A sentence it cannot read
-    is an error, not a Yes."""
+    the shelf", "There is no obstacle in front", "The obstacle is on the left" (the side of the
+    heading the obstacle in front is on) and "The robot is standing" from the simulator. A
+    sentence it cannot read is an error, not a Yes."""
 
     def state_of(self, observation: Any) -> HumanoidWorld:
         world = observation.world if isinstance(observation, HumanoidObservation) else observation

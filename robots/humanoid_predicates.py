@@ -20,8 +20,10 @@ __all__ = [
     "at_place",
     "holding",
     "obstacle_in_front",
+    "obstacle_side",
     "on",
     "path_clear",
+    "standing",
 ]
 
 AT_PLACE_M = 3.0  # [m] torso within this of a place's centre: at it (the gait circles ~2.5 m wide)
@@ -58,13 +60,31 @@ def at_place(world: HumanoidWorld, place_name: str) -> bool:
     return bool(math.hypot(x - place.xy_m[0], y - place.xy_m[1]) <= AT_PLACE_M)
 
 
+def standing(world: HumanoidWorld) -> bool:
+    """The humanoid is up: it has not fallen, or has got up again (see ``HumanoidWorld.fallen``)."""
+    return not world.fallen
+
+
 def obstacle_in_front(world: HumanoidWorld) -> str | None:
     """The nearest obstacle whose footprint enters the corridor ahead of the torso's heading."""
+    nearest = _nearest_in_front(world)
+    return nearest[1] if nearest is not None else None
+
+
+def obstacle_side(world: HumanoidWorld) -> str | None:
+    """ "left" or "right": the side of the heading line the centre of the obstacle in front is on
+    (None when the path is clear). The free side to turn to is the other one."""
+    nearest = _nearest_in_front(world)
+    return None if nearest is None else ("left" if nearest[2] >= 0.0 else "right")
+
+
+def _nearest_in_front(world: HumanoidWorld) -> tuple[float, str, float] | None:
+    """(distance ahead, name, sideways offset of the centre, + left) of the obstacle in front."""
     x, y, _ = world.torso_position()
     yaw = world.yaw_rad()
     forward = np.array([math.cos(yaw), math.sin(yaw)])
     left = np.array([-forward[1], forward[0]])
-    nearest: tuple[float, str] | None = None
+    nearest: tuple[float, str, float] | None = None
     for name, centre, obstacle_yaw in world.obstacles():
         # The obstacle's footprint corners, in the humanoid's heading frame.
         c, s = math.cos(obstacle_yaw), math.sin(obstacle_yaw)
@@ -81,8 +101,8 @@ def obstacle_in_front(world: HumanoidWorld) -> str | None:
             continue
         distance = max(0.0, min(ahead))
         if nearest is None or distance < nearest[0]:
-            nearest = (distance, name)
-    return nearest[1] if nearest is not None else None
+            nearest = (distance, name, float((centre - (x, y)) @ left))
+    return nearest
 
 
 def path_clear(world: HumanoidWorld) -> bool:

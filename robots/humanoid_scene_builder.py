@@ -7,6 +7,7 @@ short sequence; the calls run in the order they always did, so body ids and cont
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -16,6 +17,8 @@ import pybullet_data  # type: ignore[import-untyped]
 
 from doremi_bt.errors import WorldError
 from robots.humanoid_config import (
+    CAMERA_FOV_DEG,
+    CAMERA_PITCH_DEG,
     CONTACT_ERP,
     CONTROL_DT_S,
     GRAVITY_M_S2,
@@ -35,10 +38,12 @@ from robots.humanoid_config import (
     PlaceSpec,
 )
 from robots.locomotion import ACTION_DIM, JOINT_NAMES
+from robots.pybullet_world import CameraView
 
 __all__ = [
     "HumanoidBody",
     "configure_physics",
+    "head_camera_view",
     "load_humanoid",
     "make_ground",
     "make_object",
@@ -202,3 +207,16 @@ def make_obstacle(cid: int, centre_xy_m: np.ndarray, yaw_rad: float) -> int:
 def _never_touch_humanoid(cid: int, robot: int, body: int) -> None:
     for link in range(-1, p.getNumJoints(robot, physicsClientId=cid)):
         p.setCollisionFilterPair(robot, body, link, -1, 0, physicsClientId=cid)
+
+
+def head_camera_view(torso_m: np.ndarray, yaw_rad: float, size_px: int) -> CameraView:
+    """The first-person head camera of a torso at ``torso_m`` facing ``yaw_rad``."""
+    x, y, z = torso_m
+    pitch = math.radians(CAMERA_PITCH_DEG)
+    eye = (x + 0.12 * math.cos(yaw_rad), y + 0.12 * math.sin(yaw_rad), z + 0.25)
+    look = (
+        eye[0] + math.cos(yaw_rad) * math.cos(pitch),
+        eye[1] + math.sin(yaw_rad) * math.cos(pitch),
+        eye[2] + math.sin(pitch),
+    )
+    return CameraView(eye, look, CAMERA_FOV_DEG, 0.1, 30.0, size_px)

@@ -23,7 +23,7 @@ The constants and scene specs live in :mod:`robots.humanoid_config`, the scene b
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -34,27 +34,29 @@ from doremi_bt.plan import Constraint
 from doremi_bt.world import Disturbance
 from robots.humanoid_carry import CarriedObject, CarryAssistant, Torso
 from robots.humanoid_config import (
-    CAMERA_FOV_DEG,
-    CAMERA_PITCH_DEG,
     CONTROL_DT_S,
     DISTURBANCE_KINDS,
     FALL_Z_M,
     INITIAL_JOINT_NOISE_RAD,
     OBSTACLE_AHEAD_M,
     OBSTACLE_HALF_M,
+    OBSTACLE_SIDE_SENTENCES,
     PLACE_KINDS,
     RUN_UP_ATTEMPTS,
     RUN_UP_S,
+    STAND_Z_M,
     TABLE_HALF_M,
     ZONE_HALF_M,
     HumanoidWorldConfig,
     ObjectSpec,
     PlaceSpec,
+    Schedule,
 )
 from robots.humanoid_gait import Orbit
 from robots.humanoid_scene_builder import (
     HumanoidBody,
     configure_physics,
+    head_camera_view,
     load_humanoid,
     make_ground,
     make_object,
@@ -70,7 +72,7 @@ from robots.locomotion import (
     WalkCommand,
     load_policy,
 )
-from robots.pybullet_world import CameraObservation, CameraView, PybulletWorld
+from robots.pybullet_world import CameraObservation, PybulletWorld
 
 __all__ = [
     "CONTROL_DT_S",
@@ -107,12 +109,6 @@ class _Obstacle:
     hit: bool = False
 
 
-@dataclass
-class _Pending:
-    obstacle_x_m: list[float] = field(default_factory=list)
-    drops_s: list[float] = field(default_factory=list)
-
-
 class HumanoidObservation(CameraObservation):
     """What the world looks like now; ``.rgb`` renders the head camera on first access."""
 
@@ -134,10 +130,11 @@ class HumanoidWorld(PybulletWorld[_HumanoidStreams]):
         self._feet_contact = (0.0, 0.0)
         self._command = WalkCommand((1000.0, 0.0))
         self._fallen = False
+        self.falls = 0  # falls since the episode's time 0 (the humanoid may get up again)
         self.run_up_attempts = 0
-        self._start_episode(_Pending())
+        self._start_episode(Schedule())
 
-    def _start_episode(self, pending: _Pending) -> None:
+    def _start_episode(self, pending: Schedule) -> None:
         """Time zero: nothing carried, no obstacle yet, no disturbance; ``pending`` events to come."""
         self.disturbances: list[Disturbance] = []
         self._step_index = 0
@@ -145,6 +142,7 @@ class HumanoidWorld(PybulletWorld[_HumanoidStreams]):
         self._orbit: Orbit | None = None
         self._carrier = CarryAssistant(self._cid, self._body.robot, self._objects)
         self._pending = pending
+        self.falls = 0
 
     # ------------------------------------------------------------------ lifecycle
     def __repr__(self) -> str:
@@ -171,10 +169,10 @@ class HumanoidWorld(PybulletWorld[_HumanoidStreams]):
                 spec.name: CarriedObject(make_object(cid, robot, spec, self._places[spec.on]), spec)
                 for spec in self.config.objects
             }
-            self._start_episode(_Pending())
+            self._start_episode(Schedule())
             self._run_up(streams)
             # Sim time starts after the run-up; so do the scheduled obstacles and drops.
-            self._start_episode(_Pending(sorted(self.config.obstacle_at_x_m), sorted(self.config.drop_at_s)))
+            self._start_episode(Schedule(sorted(self.config.obstacle_at_x_m), sorted(self.config.drop_at_s)))
 
     def _run_up(self, streams: _HumanoidStreams) -> None:
         """Start the gait: noisy joints, then run straight ahead for :data:`RUN_UP_S`.
@@ -193,10 +191,11 @@ class HumanoidWorld(PybulletWorld[_HumanoidStreams]):
                 p.resetJointState(self._body.robot, j, noise, 0.0, physicsClientId=cid)
             self._feet_contact = (0.0, 0.0)
             self._fallen = False
+            self.falls = 0
             for _ in range(round(RUN_UP_S / CONTROL_DT_S)):
                 self.walk_towards((1000.0, 0.0))
                 self._step_once(streams.drops)
-            if not self._fallen:
+            if not self.falls:
                 self.run_up_attempts = attempt
                 return
         raise WorldError(f"the humanoid fell in each of {RUN_UP_ATTEMPTS} run-ups; check the policy")
@@ -230,9 +229,8 @@ class HumanoidWorld(PybulletWorld[_HumanoidStreams]):
         action = np.asarray(self.policy.act(self.state(), self._command), dtype=float)
         if action.shape != (ACTION_DIM,):
             raise WorldError(f"the locomotion policy returned shape {action.shape}; expected ({ACTION_DIM},)")
+        # A fallen humanoid keeps acting: the policy was trained to get up after a fall.
         torques = self._torques * np.clip(action, -1.0, 1.0)
-        if self._fallen:
-            torques = np.zeros(ACTION_DIM)  # a fallen humanoid lies still
         p.setJointMotorControlArray(
             self._body.robot,
             self._body.joints,
@@ -244,10 +242,11 @@ class HumanoidWorld(PybulletWorld[_HumanoidStreams]):
         drop_chance = self.config.drop_prob_per_s * CONTROL_DT_S
         if self._carrier.held is not None and drop_chance > 0.0 and drops.random() < drop_chance:
             self.drop_held("slipped from the hands")
-        while self._pending.drops_s and self._pending.drops_s[0] <= self.time_s + 1e-9:
-            self._pending.drops_s.pop(0)
+        for _ in range(self._pending.due_drops(self.time_s)):
             if self._carrier.held is not None:
                 self.drop_held("knocked out of the hands (scripted)")
+            else:
+                self._record("drop", "(carried)", "scripted drop", "nothing was carried")
         p.stepSimulation(physicsClientId=cid)
         self._step_index += 1
         self._feet_contact = tuple(  # type: ignore[assignment]
@@ -265,11 +264,13 @@ class HumanoidWorld(PybulletWorld[_HumanoidStreams]):
         x, y, z = self.torso_position()
         if not self._fallen and z < FALL_Z_M:
             self._fallen = True
+            self.falls += 1
             self._record("fall", "humanoid", f"the humanoid fell at ({x:.1f}, {y:.1f}) m")
             if self._carrier.held is not None:
                 self.drop_held("fell with the humanoid")
-        while self._pending.obstacle_x_m and x >= self._pending.obstacle_x_m[0]:
-            self._pending.obstacle_x_m.pop(0)
+        elif self._fallen and z > STAND_Z_M:
+            self._fallen = False  # up again (not a disturbance: the plan asked for it)
+        for _ in range(self._pending.due_obstacles(x)):
             self._spawn_obstacle()
         for obstacle in self._obstacles:
             if not obstacle.hit and p.getContactPoints(self._body.robot, obstacle.body, physicsClientId=cid):
@@ -325,8 +326,15 @@ class HumanoidWorld(PybulletWorld[_HumanoidStreams]):
 
     @property
     def fallen(self) -> bool:
-        """Whether the torso has dropped below :data:`FALL_Z_M` since the reset."""
+        """Whether the humanoid is down now: its torso dropped below :data:`FALL_Z_M` and has not
+        come back above :data:`STAND_Z_M` since (``falls`` counts the falls)."""
         return self._fallen
+
+    @property
+    def pending_disturbances(self) -> list[Disturbance]:
+        """The scripted drops still to come (``t_s`` when due) and the obstacles not yet passed
+        (``t_s`` now: they are due by position, not time)."""
+        return self._pending.pending(self.time_s)
 
     def set_joint_state(self, positions_rad: np.ndarray, velocities_rad_s: np.ndarray) -> None:
         """Put the policy's 17 joints at given positions and speeds (for tests of the observation)."""
@@ -379,6 +387,10 @@ class HumanoidWorld(PybulletWorld[_HumanoidStreams]):
             return max(0.0, float(self._places[name].xy_m[0] - x))
         target = self.position_of(name)
         return float(math.hypot(target[0] - x, target[1] - y))
+
+    def object_speed(self, name: str) -> float:
+        """[m/s] how fast ``name`` moves (0 at rest; a carried one moves with the torso)."""
+        return self._carrier.speed_of(self.check_object(name))
 
     def attach(self, name: str) -> bool:
         """The assistant pick: attach ``name`` to the hands, or miss with ``pick_fail_prob``."""
@@ -460,27 +472,19 @@ class HumanoidWorld(PybulletWorld[_HumanoidStreams]):
 
     def describable_constraints(self) -> list[Constraint]:
         """Sentences a scene description may state: what is held, where objects are, the path."""
-        sentences = [f"The robot is holding the {o}" for o in self.object_names()]
+        sentences = ["The robot is standing"]
+        sentences += [f"The robot is holding the {o}" for o in self.object_names()]
         receptacles = [s.name for s in self.config.places if s.kind != "line"]
         sentences += [f"The {o} is on the {r}" for o in self.object_names() for r in receptacles]
         if self._obstacles or self._pending.obstacle_x_m:
-            sentences.append("There is no obstacle in front")
+            sentences += ["There is no obstacle in front", *OBSTACLE_SIDE_SENTENCES]
         return [Constraint(s) for s in sentences]
 
     # ------------------------------------------------------------------ camera
     def render_rgb(self) -> np.ndarray:
         """First-person head camera, (H, W, 3) uint8, TinyRenderer."""
         self._require_reset()
-        x, y, z = self.torso_position()
-        yaw = self.yaw_rad()
-        pitch = math.radians(CAMERA_PITCH_DEG)
-        eye = (x + 0.12 * math.cos(yaw), y + 0.12 * math.sin(yaw), z + 0.25)
-        look = (
-            eye[0] + math.cos(yaw) * math.cos(pitch),
-            eye[1] + math.sin(yaw) * math.cos(pitch),
-            eye[2] + math.sin(pitch),
-        )
-        view = CameraView(eye, look, CAMERA_FOV_DEG, 0.1, 30.0, self.config.camera_size_px)
+        view = head_camera_view(self.torso_position(), self.yaw_rad(), self.config.camera_size_px)
         return self._render_view_rgb(view)
 
     def observe(self) -> HumanoidObservation:
@@ -488,8 +492,8 @@ class HumanoidWorld(PybulletWorld[_HumanoidStreams]):
         return HumanoidObservation(self)
 
     # ------------------------------------------------------------------ helpers
-    def _record(self, kind: str, obj: str, description: str) -> None:
-        self.disturbances.append(Disturbance(round(self.time_s, 6), kind, obj, description))
+    def _record(self, kind: str, obj: str, description: str, skipped: str = "") -> None:
+        self.disturbances.append(Disturbance(round(self.time_s, 6), kind, obj, description, skipped))
 
     def info(self) -> dict[str, Any]:
         x, y, z = self.torso_position()

@@ -17,6 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from doremi_bt.errors import WorldError
+from robots.arm_config import ARM_MIN_REACH_M, ARM_REACH_M
+from robots.arm_config import TABLE_TOP_Z_M as TABLE_TOP_Z_M
 from robots.arm_world import (
     BLOCK_HALF_M,
     FIXTURE_HALF_M,
@@ -27,11 +29,10 @@ from robots.arm_world import (
 )
 from robots.ik import Pose
 
-__all__ = ["MOTION_STATUSES", "Motion", "PickMotion", "PlaceMotion"]
+__all__ = ["MOTION_STATUSES", "Motion", "PickMotion", "PlaceMotion", "reach_problem"]
 
 MOTION_STATUSES: tuple[str, ...] = ("running", "succeeded", "failed")
 TABLE = "table"  # a place receptacle: the free table spot farthest from the other objects
-TABLE_TOP_Z_M = 0.0  # [m] the table top is the world's z = 0
 
 MAX_JOINT_SPEED_RAD_S = 2.0  # [rad/s] mean speed of the fastest joint over a segment
 MAX_TOOL_SPEED_M_S = 0.6  # [m/s] mean tool speed over a segment
@@ -46,6 +47,25 @@ PLACE_CLEARANCE_M = 0.004  # [m] gap between the held block and the receptacle t
 SETTLE_S = 0.05  # [s] pause at the bottom of a place descent
 RELEASE_WAIT_S = 0.1  # [s] wait after switching the suction off
 RETREAT_HEIGHT_M = 0.08  # [m] retreat after a place
+MOVED_TOL_M = 0.01  # [m] a block this far from where a pick's descent aimed has moved away
+
+
+def reach_problem(world: ArmWorld, name: str) -> str:
+    """Why the arm cannot get at ``name`` where it is (off the table, beyond or inside the arm's
+    reach), as the failed step reports it; "" when it can."""
+    off = world.off_table(name)
+    if off:
+        return off
+    x, y, _z = world.object_position(name)
+    distance = float(np.hypot(x, y))
+    if distance > ARM_REACH_M:
+        return f"{name} is out of reach ({distance:.2f} m from the base; reach {ARM_REACH_M:.2f} m)"
+    if distance < ARM_MIN_REACH_M:
+        return (
+            f"{name} is out of reach, too close to the base ({distance:.2f} m from it; "
+            f"the arm reaches from {ARM_MIN_REACH_M:.2f} m)"
+        )
+    return ""
 
 
 @dataclass(frozen=True)
@@ -132,9 +152,10 @@ class Motion:
         q_start = world.arm_targets
         result = world.ik.solve(Pose(tip_position, TOOL_DOWN_ROTATION), q_start)
         if not result.converged or result.position_error_m > 2e-3:
+            distance_m = float(np.hypot(tip_position[0], tip_position[1]))
             self._fail(
-                f"no IK solution for the tool {what} at {np.round(tip_position, 3).tolist()} m "
-                f"({result.position_error_m * 1e3:.1f} mm off)"
+                f"out of the arm's reach: no IK solution for the tool {what} at "
+                f"{np.round(tip_position, 2).tolist()} m ({distance_m:.2f} m from the base)"
             )
             return False
         dq = float(np.max(np.abs(result.q - q_start)))
@@ -173,6 +194,18 @@ class PickMotion(Motion):
         super().__init__(world)
         self.obj = world.check_name(obj)
         self._grasp_tool_z: float | None = None
+        self._aim_xy = np.zeros(2)  # [m] where the descent aimed
+
+    def _why_no_contact(self) -> str:
+        """The cause of a descent that touched nothing: the block left, moved, or is tilted."""
+        world, obj = self.world, self.obj
+        problem = reach_problem(world, obj)
+        if problem:
+            return problem
+        moved = float(np.linalg.norm(world.object_position(obj)[:2] - self._aim_xy))
+        if moved > MOVED_TOL_M:
+            return f"{obj} moved {moved * 100:.1f} cm from where the descent aimed; no contact with it"
+        return f"no contact with {obj} after descent"
 
     @property
     def lifted_m(self) -> float:
@@ -214,6 +247,10 @@ class PickMotion(Motion):
             if held is not None:
                 self._fail(f"cannot pick {obj}: already holding {held}")
                 return
+            problem = reach_problem(world, obj)
+            if problem:
+                self._fail(f"cannot pick {obj}: {problem}")
+                return
             target = world.object_position(obj)
             target[2] = world.top_z(obj) + APPROACH_HEIGHT_M
             if not self._plan_to(target, f"above {obj}", TRANSFER_MIN_S):
@@ -225,6 +262,7 @@ class PickMotion(Motion):
                 target[2] = world.top_z(obj) - PICK_OVERSHOOT_M
                 if not self._plan_to(target, f"down on {obj}"):
                     return
+                self._aim_xy = target[:2].copy()
                 world.set_suction(True)
                 self._set_phase("descend", f"descending to {obj}")
             return
@@ -245,7 +283,7 @@ class PickMotion(Motion):
                 self._track()
                 return
             if self._segment_over(CONTACT_WAIT_S):
-                self._fail(f"no contact with {obj} after descent")
+                self._fail(f"nothing was grasped: {self._why_no_contact()}")
                 return
             self._track()
             return
@@ -337,6 +375,10 @@ class PlaceMotion(Motion):
                 return
             if rec == obj:
                 self._fail(f"cannot place {obj} on itself")
+                return
+            problem = "" if rec == TABLE else reach_problem(world, rec)
+            if problem:
+                self._fail(f"cannot place {obj} on {rec}: {problem}")
                 return
             self.offset_m = np.zeros(2) if rec == TABLE else world.sample_place_offset(obj, rec)
             self._grip_offset = world.object_position(obj) - world.tool_pose().position

@@ -4,8 +4,10 @@ Every leaf sets the world's walk command once per tick (one control period) and 
 The policy cannot stand still, so ``halt`` cannot stop the humanoid: it switches to the world's
 safe gait, a slow circle on the spot (:meth:`HumanoidWorld.hold_gait`), which the next skill
 replaces. Skills are open loop like the arm's: a pick that missed still reports success, and a
-dropped box is the detector's to notice. Every skill fails once the humanoid has fallen, and when
-it runs past its own time budget.
+dropped box is the detector's to notice. Every skill but "Get up" fails once the humanoid has
+fallen (its own sensors then state "the robot is not standing"), and when it runs past its own
+time budget. A pick attaches an object only once it is at rest (a dropped box still falling or
+sliding is waited for).
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from robots.humanoid_world import HumanoidWorld
 __all__ = [
     "HUMANOID_SKILLS",
     "REACH_M",
+    "GetUp",
     "GoForward",
     "GoTo",
     "PickUp",
@@ -40,6 +43,8 @@ HANDLING_S = 1.0  # [s] a pick lifts, a put-down lowers, for this long while the
 TURN_ANGLE_RAD = math.pi / 2
 TURN_TOLERANCE_RAD = 0.3
 TURN_BUDGET_S = 5.0  # [s]
+GET_UP_BUDGET_S = 6.0  # [s] a humanoid still down after this has not got up
+REST_SPEED_M_S = 0.05  # [m/s] an object slower than this is at rest: the pick may attach it
 NOMINAL_SPEED_M_S = 1.5  # [m/s] a slow estimate of the gait (~2.7 m/s) for time budgets
 EXTRA_BUDGET_S = 10.0  # [s] allowance for turning towards the goal and circling
 _DISTANCE = re.compile(r"^\s*(\d+(?:\.\d+)?)\s*(m|meters?|metres?)?\s*$", re.IGNORECASE)
@@ -74,8 +79,10 @@ class _HumanoidSkill(SkillLeaf):
     def validate(self) -> None:
         """Check the arguments against the world, so a bad name fails when the plan is compiled."""
 
+    fails_when_fallen = True
+
     def update(self) -> Status:
-        if self.world.fallen:
+        if self.fails_when_fallen and self.world.fallen:
             self.feedback_message = "the humanoid has fallen"
             return Status.FAILURE
         elapsed = self.world.time_s - self._started_world_s
@@ -97,6 +104,11 @@ class _HumanoidSkill(SkillLeaf):
     def halt(self, new_status: Status) -> None:
         if self.world is not None:
             self.world.hold_gait()
+
+    def sensed_facts(self) -> frozenset[Fact]:
+        """The humanoid's own balance sense: a fallen torso is "the robot is not standing"."""
+        fallen = self.world is not None and self.world.fallen
+        return frozenset({Fact("standing", (), True)}) if fallen else frozenset()
 
 
 class GoForward(_HumanoidSkill):
@@ -149,6 +161,29 @@ class Turn(_HumanoidSkill):
         goal = (x + LOOKAHEAD_M * math.cos(self.goal_yaw), y + LOOKAHEAD_M * math.sin(self.goal_yaw))
         self.world.walk_towards(goal)
         return Status.RUNNING
+
+
+class GetUp(_HumanoidSkill):
+    """Let the policy get the fallen humanoid up (it was trained to): run towards a point ahead
+    until the torso is back above the standing height, within :data:`GET_UP_BUDGET_S`."""
+
+    skill = "get up"
+    template = "Get up"
+    budget_s = GET_UP_BUDGET_S
+    fails_when_fallen = False
+
+    def drive(self) -> Status:
+        if not self.world.fallen:
+            self.feedback_message = "standing"
+            return Status.SUCCESS
+        self.feedback_message = f"down for {self.world.time_s - self._started_world_s:.1f} s"
+        x, y, _ = self.world.torso_position()
+        yaw = self.world.yaw_rad()
+        self.world.walk_towards((x + LOOKAHEAD_M * math.cos(yaw), y + LOOKAHEAD_M * math.sin(yaw)))
+        return Status.RUNNING
+
+    def achieves(self) -> frozenset[Fact]:
+        return frozenset({Fact("standing")})
 
 
 class GoTo(_HumanoidSkill):
@@ -207,6 +242,11 @@ class PickUp(_HumanoidSkill):
             self.feedback_message = f"the hands already hold the {held}"
             return Status.SUCCESS if held == obj else Status.FAILURE
         distance = self.world.distance_to(obj)
+        speed = self.world.object_speed(obj)
+        if distance <= REACH_M and speed >= REST_SPEED_M_S:  # still falling or sliding: wait
+            self.feedback_message = f"waiting for the {obj} to come to rest ({speed:.2f} m/s)"
+            self.world.walk_towards(self.world.position_of(obj)[:2])
+            return Status.RUNNING
         if distance <= REACH_M:
             grabbed = self.world.attach(obj)
             self.feedback_message = f"picked the {obj}" if grabbed else f"reached for the {obj}"
@@ -271,4 +311,4 @@ class PutDown(_HumanoidSkill):
         return frozenset({Fact("holding", (self.args[0],))}) if released else frozenset()
 
 
-HUMANOID_SKILLS = SkillRegistry([GoForward, Turn, GoTo, PickUp, PutDown], name="humanoid skills")
+HUMANOID_SKILLS = SkillRegistry([GoForward, Turn, GetUp, GoTo, PickUp, PutDown], name="humanoid skills")

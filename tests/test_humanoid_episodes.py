@@ -5,7 +5,7 @@ obstacle ahead makes DoReMi turn away. Plus the rule planner's recoveries, tick-
 import pytest
 
 from doremi_bt.errors import ConfigError, PlannerError
-from doremi_bt.plan import Feedback, Step
+from doremi_bt.plan import Constraint, Feedback, Step
 from doremi_bt.planner import ExecutedStep, rollout
 from doremi_bt.runner import RunSpec, run
 from robots.humanoid_world import CONTROL_DT_S
@@ -36,7 +36,8 @@ def test_doremi_catches_a_dropped_box_within_one_detector_period_and_recovers():
     assert "Go to the gray table" in violation["step"]
     latency = violation["t_s"] - drops[0]["t_s"]
     assert 0.0 < latency <= 0.2 + CONTROL_DT_S + 1e-9  # one detector period Δt (plus a tick)
-    assert record.reaction_latencies_s[0] == pytest.approx(latency, abs=1e-6)
+    # Measured from when ground truth saw "holding" go false: the drop's control period, or the next.
+    assert latency - CONTROL_DT_S - 1e-6 <= record.reaction_latencies_s[0] <= latency + 1e-6
     assert record.steps[2].endswith("Go to the gray table: aborted")
     assert "Pick up the box: succeeded" in record.steps[3]
     assert record.success, record.failure_reason
@@ -90,7 +91,10 @@ def test_planner_answers_an_obstacle_with_turn_sidestep_and_the_line_again():
         ExecutedStep(recovery[0], "succeeded"),
         ExecutedStep(recovery[1], "aborted", (blocked,)),
     )
-    assert rollout(planner, task, again, (blocked,), 10)[0] == Step("turn", ("right",))
+    # No side named in the feedback: alternate; turns keep "The robot is standing" like walks.
+    assert rollout(planner, task, again, (blocked,), 10)[0] == Step(
+        "turn", ("right",), (Constraint("The robot is standing"),)
+    )
 
 
 def test_planner_picks_up_a_dropped_box_and_trusts_a_scene_description():

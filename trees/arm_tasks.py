@@ -3,6 +3,7 @@ blocks in a given order. Goal checks read the simulated state; each has a 20 s l
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -16,6 +17,29 @@ from robots.oracle import ArmOracle
 from skills.arm import ARM_SKILLS
 
 KNOCK_KINDS = ("push", "topple")
+Times = float | str | Sequence[float] | None  # a time [s], comma-separated times, or a sequence
+
+
+def scripted_times(name: str, value: Times, limit_s: float) -> tuple[float, ...]:
+    """The times [s] of ``value`` (a number, "3.0,6.5", or a sequence), sorted, each in [0, limit_s];
+    else a ``ConfigError`` naming what is accepted."""
+    accepted = f"accepted: seconds in [0, {limit_s:g}], one or comma-separated, e.g. 3.0 or '3.0,6.5'"
+    if value is None:
+        return ()
+    parts: Sequence[Any] = (
+        value.split(",") if isinstance(value, str) else value if isinstance(value, Sequence) else [value]
+    )
+    try:
+        if any(isinstance(t, bool) for t in parts):
+            raise TypeError
+        times = tuple(float(t) for t in parts)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name}={value!r}: {accepted}") from None
+    outside = [t for t in times if not 0.0 <= t <= limit_s]  # nan included
+    if not times or outside:
+        what = f"{outside[0]:g} s is outside the episode (0 to {limit_s:g} s)" if outside else "no time given"
+        raise ConfigError(f"{name}={value!r}: {what}; {accepted}")
+    return tuple(sorted(times))
 
 
 class _ArmTask(Task):
@@ -28,9 +52,9 @@ class _ArmTask(Task):
         place_noise_cm: float,
         ik: str,
         camera_size_px: int,
-        knock_at_s: float | None,
+        knock_at_s: Times,
         knock_kind: str,
-        drop_at_s: float | None,
+        drop_at_s: Times,
     ) -> None:
         # ArmWorldConfig validates the world's values; build one now so bad input fails early.
         self.config = ArmWorldConfig(
@@ -42,22 +66,18 @@ class _ArmTask(Task):
         )
         if knock_kind not in KNOCK_KINDS:
             raise ConfigError(f"knock_kind={knock_kind!r} unknown; accepted: {list(KNOCK_KINDS)}")
-        if knock_at_s is not None and not 0 <= knock_at_s <= self.time_limit_s:
-            raise ConfigError(f"knock_at_s={knock_at_s!r} must be in [0, {self.time_limit_s}] s")
-        if drop_at_s is not None and not 0 <= drop_at_s <= self.time_limit_s:
-            raise ConfigError(f"drop_at_s={drop_at_s!r} must be in [0, {self.time_limit_s}] s")
-        self.knock_at_s = knock_at_s
+        self.knock_at_s = scripted_times("knock_at_s", knock_at_s, self.time_limit_s)
         self.knock_kind = knock_kind
-        self.drop_at_s = drop_at_s
+        self.drop_at_s = scripted_times("drop_at_s", drop_at_s, self.time_limit_s)
 
     def make_world(self, rng: np.random.Generator, gui: bool = False) -> ArmWorld:
         config = self.config if not gui else ArmWorldConfig(**{**self.config.__dict__, "gui": True})
         world = ArmWorld(config)
         world.reset(rng)
-        if self.knock_at_s is not None:
-            world.schedule_knock(self.knocked_block(), self.knock_at_s, self.knock_kind)
-        if self.drop_at_s is not None:
-            world.schedule_drop(self.drop_at_s)
+        for at_s in self.knock_at_s:  # the world picks the block when the knock fires
+            world.schedule_knock(None, at_s, self.knock_kind)
+        for at_s in self.drop_at_s:
+            world.schedule_drop(at_s)
         return world
 
     @property
@@ -69,9 +89,6 @@ class _ArmTask(Task):
     def receptacles(self) -> tuple[str, ...]:
         """Places that only receive blocks (the place skill accepts the table)."""
         return ("fixture", "table") if self.config.fixture else ("table",)
-
-    def knocked_block(self) -> str:
-        return f"{self.config.block_colors[0]} block"
 
     def oracle(self, world: Any) -> Detector:
         return ArmOracle()
@@ -90,9 +107,9 @@ class ArmStack(_ArmTask):
         place_noise_cm: float = 2.0,
         ik: str = "pinocchio",
         camera_size_px: int = CAMERA_SIZE_PX,
-        knock_at_s: float | None = None,
+        knock_at_s: Times = None,
         knock_kind: str = "topple",
-        drop_at_s: float | None = None,
+        drop_at_s: Times = None,
     ) -> None:
         if order is None and not (isinstance(blocks, int) and 2 <= blocks <= 4):
             raise ConfigError(f"blocks={blocks!r}: a stack takes 2 to 4 blocks")
@@ -122,9 +139,9 @@ class ArmPickPlace(_ArmTask):
         place_noise_cm: float = 0.0,
         ik: str = "pinocchio",
         camera_size_px: int = CAMERA_SIZE_PX,
-        knock_at_s: float | None = None,
+        knock_at_s: Times = None,
         knock_kind: str = "push",
-        drop_at_s: float | None = None,
+        drop_at_s: Times = None,
     ) -> None:
         super().__init__(
             (color,), drop_prob_per_s, place_noise_cm, ik, camera_size_px, knock_at_s, knock_kind, drop_at_s

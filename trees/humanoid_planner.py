@@ -4,8 +4,11 @@ Like the tabletop rule planner it reads only what a language model would see —
 the history and the feedback — never the simulator. Constraints follow the paper: navigation
 keeps "There is no obstacle in front" (obstacle course) or "The robot is holding the box" (while
 carrying); a pick states "The robot is holding the X"; a put-down adds "The X is on the Y".
-An obstacle in front is answered by turning away (alternately left and right), a short sidestep,
-and heading for the finish line again.
+Every navigation step, turns included, also keeps "The robot is standing". An obstacle in front
+is answered by turning to the free side (away from the side the detector said the obstacle is on;
+alternately left and right when it did not say), a short sidestep, and heading for the finish line
+again. A fall ("the robot is not standing") is answered by "Get up"; a robot still down after a
+get-up ends the plan with a PlannerError naming the fall.
 """
 
 from __future__ import annotations
@@ -26,6 +29,10 @@ INSTRUCTION_FORMS = (
 )
 SIDESTEP = "3 m"
 NO_OBSTACLE = "There is no obstacle in front"
+STANDING = "The robot is standing"
+# Walks keep these too: the one the detector finds violated says which side the obstacle is on.
+NOT_ON_SIDE = ("The obstacle is not on the left", "The obstacle is not on the right")
+AWAY = {"left": "right", "right": "left"}
 FLOOR = "floor"  # where a dropped object is believed to be: the pick skill finds it
 _REACH = re.compile(r"^(?:reach|go\s+to|run\s+to)\s+the\s+(finish\s+line)\.?$", re.IGNORECASE)
 _MOVE = re.compile(
@@ -130,6 +137,34 @@ def _blocked(feedback: Sequence[Feedback]) -> bool:
     return any(fact == Fact("path_clear", (), True) for _, fact in _facts(feedback))
 
 
+def _obstacle_side(feedback: Sequence[Feedback]) -> str | None:
+    """The side the feedback last said the obstacle is on ("the obstacle is on the left")."""
+    sides = [f.args[1] for _, f in _facts(feedback) if f in (Fact("on", ("obstacle", side)) for side in AWAY)]
+    return sides[-1] if sides else None
+
+
+def _fall(history: Sequence[ExecutedStep], feedback: Sequence[Feedback]) -> tuple[bool, str | None, bool]:
+    """(down now, the step during which it was reported down, a get-up has already been tried)."""
+    down, during, tried = False, None, False
+    done = [e for e in history if e.outcome != "planned"]
+    now = ExecutedStep(Step("(feedback)"), "running", tuple(feedback))  # before the planned steps
+    for entry in (*done, now, *history[len(done) :]):
+        if entry.step.skill == "get up" and entry.outcome in ("succeeded", "planned"):
+            down, tried = False, False
+        elif entry.step.skill == "get up":
+            tried = True
+        for _, fact in _facts(entry.feedback):
+            if fact.predicate == "standing":
+                if fact.negated and not down:
+                    during = entry.step.skill + (" " + ", ".join(entry.step.args) if entry.step.args else "")
+                down = fact.negated
+    return down, during, tried
+
+
+def _with_standing(step: Step) -> Step:
+    return Step(step.skill, step.args, (*step.constraints, Constraint(STANDING)))
+
+
 class HumanoidPlanner:
     """Plans the humanoid tasks step by step from the instruction, history and feedback."""
 
@@ -137,27 +172,36 @@ class HumanoidPlanner:
         self, task: str, history: Sequence[ExecutedStep], feedback: Sequence[Feedback]
     ) -> Step | None:
         goal = parse_instruction(task)
-        if goal.finish is not None:
-            return self._course(goal.finish, history, feedback)
-        return self._carry(goal, history, feedback)
+        down, during, tried = _fall(history, feedback)
+        if down and tried:
+            raise PlannerError(f"the robot fell (during {during!r}) and could not get up")
+        if down:
+            return Step("get up", (), (Constraint(STANDING),))
+        history = [e for e in history if e.step.skill != "get up"]
+        step = (
+            self._course(goal.finish, history, feedback)
+            if goal.finish
+            else self._carry(goal, history, feedback)
+        )
+        return _with_standing(step) if step is not None else None
 
     # -- obstacle course -----------------------------------------------------------------------
     @staticmethod
     def _course(line: str, history: Sequence[ExecutedStep], feedback: Sequence[Feedback]) -> Step | None:
-        keep_clear = (Constraint(NO_OBSTACLE),)
+        keep_clear = tuple(Constraint(text) for text in (NO_OBSTACLE, *NOT_ON_SIDE))
         # History indices after which an obstacle was reported (the latest feedback is also
         # attached to the last executed step, so a set counts it once).
-        reported: set[int] = set()
+        reported: dict[int, str | None] = {}  # index -> the side the obstacle was said to be on
         pending = list(feedback)
         for i, entry in enumerate(history):
             if entry.outcome == "planned" and pending:
                 if _blocked(pending):
-                    reported.add(i - 1)
+                    reported[i - 1] = _obstacle_side(pending) or reported.get(i - 1)
                 pending = []
             if _blocked(entry.feedback):
-                reported.add(i)
+                reported[i] = _obstacle_side(entry.feedback) or reported.get(i)
         if pending and _blocked(pending):
-            reported.add(len(history) - 1)
+            reported[len(history) - 1] = _obstacle_side(pending) or reported.get(len(history) - 1)
         blocks = sorted(reported)
         start = blocks[-1] + 1 if blocks else 0
         done_since = [e.step for e in history[start:] if e.outcome in ("succeeded", "planned")]
@@ -165,7 +209,8 @@ class HumanoidPlanner:
             return None
         if not blocks:
             return Step("go to", (line,), keep_clear)
-        direction = "left" if len(blocks) % 2 == 1 else "right"
+        side = reported[blocks[-1]]
+        direction = AWAY[side] if side else "left" if len(blocks) % 2 == 1 else "right"
         recovery = [
             Step("turn", (direction,)),
             Step("go forward", (SIDESTEP,), keep_clear),

@@ -103,6 +103,7 @@ class ObstacleAvoidance(_HumanoidTask):
 
     name = "obstacle-avoidance"
     time_limit_s = 60.0
+    settle_s = 0.0  # crossing the line is an event: the robot cannot stand still on it
 
     def __init__(
         self,

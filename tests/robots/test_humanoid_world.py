@@ -217,6 +217,7 @@ def test_every_humanoid_skill_passes_the_conformance_check(world):
     args = {
         "go forward": ("2 m",),
         "turn": ("left",),
+        "get up": (),
         "go to": ("mat",),
         "pick up": ("box",),
         "put down": ("box", "gray table"),

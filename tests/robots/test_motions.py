@@ -161,9 +161,9 @@ def test_pick_fails_when_the_block_is_pushed_away_during_descent(world: ArmWorld
     world.schedule_knock("red block", world.time_s, "push")
     status, _ = run(pick, world)
     assert status == "failed"
-    assert pick.message in ("no contact with red block after descent", "red block dropped during lift") or (
-        "instead of red block" in pick.message
-    )
+    # the cause is named: the block moved away from where the descent aimed (or left the table)
+    assert pick.message.startswith("nothing was grasped: red block ") or "instead of red block" in pick.message
+    assert "moved" in pick.message or "off the table" in pick.message or "instead" in pick.message
 
 
 def test_place_noise_is_drawn_recorded_and_physical() -> None:
@@ -184,3 +184,17 @@ def test_place_noise_is_drawn_recorded_and_physical() -> None:
             elif offset <= 0.01:
                 assert on(world, "red block", "brown block")
         assert len(set(offsets)) == 4
+
+
+def test_the_arm_reaches_blocks_out_to_its_stated_reach(world: ArmWorld) -> None:
+    # ARM_REACH_M / ARM_MIN_REACH_M are what a pick refuses beyond; inside them the IK must work.
+    from robots.arm_config import ARM_MIN_REACH_M, ARM_REACH_M, HOME_Q, TOOL_DOWN_ROTATION
+    from robots.ik import Pose
+
+    world.reset(np.random.default_rng(0))
+    for bearing in (-1.5, -0.5, 0.0, 0.7, 1.5):
+        for radius in (ARM_MIN_REACH_M, ARM_REACH_M):
+            for z in (0.03, 0.12, 0.24):  # a table block's descent, its approach, above a 4-block tower
+                xyz = np.array([radius * np.cos(bearing), radius * np.sin(bearing), z])
+                result = world.ik.solve(Pose(xyz, TOOL_DOWN_ROTATION), HOME_Q.copy())
+                assert result.converged and result.position_error_m <= 2e-3, (bearing, radius, z)
