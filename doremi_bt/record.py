@@ -77,4 +77,3 @@ class RecordBuilder:
         self.record.ticks = ticks
         self.record.steps = steps
         return self.record
-

@@ -57,10 +57,25 @@ from robots.ik import IKSolver, Pose, make_ik
 from robots.pybullet_world import CameraObservation, CameraView, PybulletWorld
 
 __all__ = [  # the constants are re-exported for the code that imports them from here
-    "BLOCK_COLORS", "BLOCK_HALF_M", "CAMERA_SIZE_PX", "DISTURBANCE_KINDS", "FIXTURE_HALF_M",
-    "FIXTURE_NAME", "FIXTURE_TOP_Z_M", "HOME_Q", "KNOCK_KINDS", "LAYOUT_X_M", "LAYOUT_Y_M",
-    "PHYSICS_HZ", "TOOL_DOWN_ROTATION", "WORKSPACE_X_M", "WORKSPACE_Y_M",
-    "ArmObservation", "ArmWorld", "ArmWorldConfig", "Disturbance",
+    "BLOCK_COLORS",
+    "BLOCK_HALF_M",
+    "CAMERA_SIZE_PX",
+    "DISTURBANCE_KINDS",
+    "FIXTURE_HALF_M",
+    "FIXTURE_NAME",
+    "FIXTURE_TOP_Z_M",
+    "HOME_Q",
+    "KNOCK_KINDS",
+    "LAYOUT_X_M",
+    "LAYOUT_Y_M",
+    "PHYSICS_HZ",
+    "TOOL_DOWN_ROTATION",
+    "WORKSPACE_X_M",
+    "WORKSPACE_Y_M",
+    "ArmObservation",
+    "ArmWorld",
+    "ArmWorldConfig",
+    "Disturbance",
 ]
 
 
@@ -403,8 +418,7 @@ class ArmWorld(PybulletWorld[_ArmStreams]):
             for b in self._block_names
             if b == obj
             or (
-                not self._unknockable(b)
-                and np.linalg.norm(self.object_position(b)[:2] - xy) < STACK_XY_TOL_M
+                not self._unknockable(b) and np.linalg.norm(self.object_position(b)[:2] - xy) < STACK_XY_TOL_M
             )
         ]
         return sorted(members, key=lambda b: self.object_position(b)[2])

@@ -274,9 +274,7 @@ def load_causal_lm(folder: str | Path, device: str | None = None) -> tuple[Any, 
     return model.to(chosen).eval(), tokenizer
 
 
-def make_hf_planner(
-    argument: str, *, task: Any, model: str | None = None, rng: Any = None
-) -> HFPlanner:
+def make_hf_planner(argument: str, *, task: Any, model: str | None = None, rng: Any = None) -> HFPlanner:
     """``--planner hf:DIR``; ``--model`` names a subfolder of DIR when given. Decoding is greedy,
     so ``rng`` (the episode's planner stream) is not drawn from."""
     if not argument.strip():
