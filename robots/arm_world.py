@@ -39,17 +39,15 @@ from robots.arm_config import (
     LAYOUT_X_M,
     LAYOUT_Y_M,
     PHYSICS_HZ,
-    PUSH_SPEED_M_S,
-    STACK_XY_TOL_M,
     TABLE_TOP_Z_M,
     TABLE_X_M,
     TABLE_Y_M,
     TOOL_DOWN_ROTATION,
-    TOPPLE_SPEED_M_S,
     WORKSPACE_X_M,
     WORKSPACE_Y_M,
     ArmWorldConfig,
 )
+from robots.arm_knocks import Knock, fire_knock, tower_of
 from robots.arm_scene_builder import ArmScene, build_scene, configure_physics, sample_layout
 from robots.arm_suction import SuctionCup
 from robots.assets import ur5_assets
@@ -89,17 +87,6 @@ class _ArmStreams:
     place_noise: np.random.Generator
 
 
-@dataclass(frozen=True)
-class _Knock:
-    at_s: float
-    obj: str | None  # None: the world picks the top of the tallest tower when the knock fires
-    kind: str
-
-    def pending(self) -> Disturbance:
-        what = self.obj or "the top block of the tallest tower (chosen when it fires)"
-        return Disturbance(self.at_s, self.kind, self.obj or "", f"{self.kind} of {what} scheduled")
-
-
 class ArmObservation(CameraObservation):
     """What the world looks like now; ``.rgb`` renders the third-person camera on first access."""
 
@@ -126,7 +113,7 @@ class ArmWorld(PybulletWorld[_ArmStreams]):
         self._step_index = 0  # control steps since reset
         self._tool_pose: Pose | None = None  # measured once per physics state (several askers a tick)
         self._suction = SuctionCup(self._cid, self._scene)
-        self._knocks: list[_Knock] = []
+        self._knocks: list[Knock] = []
         self._drops: list[float] = []  # [s] scripted drop times
         self._q_target = HOME_Q.copy()
         self._qd_target = np.zeros(6)
@@ -201,12 +188,14 @@ class ArmWorld(PybulletWorld[_ArmStreams]):
         while self._drops and self._drops[0] <= self.time_s + 1e-9:
             self._drops.pop(0)
             if self._suction.held is None:
-                self._record("drop", "", "scripted drop of the held block skipped", "nothing was held")
+                self.record_disturbance(
+                    "drop", "", "scripted drop of the held block skipped", "nothing was held"
+                )
             else:
                 self._drop_held()
         for _ in range(n_sub):
             while self._knocks and self._knocks[0].at_s <= self.time_s + 1e-9:
-                self._fire(self._knocks.pop(0), streams.knocks)
+                fire_knock(self, self._knocks.pop(0), streams.knocks)
             p.stepSimulation(physicsClientId=cid)
             self._sub_count += 1
             if self._suction.on and self._suction.held is None:
@@ -308,7 +297,7 @@ class ArmWorld(PybulletWorld[_ArmStreams]):
             return
         self._suction.release()
         self._suction.on = False  # the cup lost its seal; it would re-grab the falling block
-        self._record("drop", held, f"{held} dropped from the suction cup")
+        self.record_disturbance("drop", held, f"{held} dropped from the suction cup")
 
     # ------------------------------------------------------------------ objects
     def object_names(self) -> tuple[str, ...]:
@@ -361,6 +350,14 @@ class ArmWorld(PybulletWorld[_ArmStreams]):
         lin, _ = p.getBaseVelocity(self._body(name), physicsClientId=self._cid)
         return np.array(lin)
 
+    def set_object_velocity(
+        self, name: str, linear_m_s: np.ndarray, angular_rad_s: np.ndarray | None = None
+    ) -> None:
+        """Set an object's linear velocity (a knock), and its angular velocity when given."""
+        spin = {} if angular_rad_s is None else {"angularVelocity": np.asarray(angular_rad_s).tolist()}
+        linear = np.asarray(linear_m_s).tolist()
+        p.resetBaseVelocity(self._body(name), linearVelocity=linear, physicsClientId=self._cid, **spin)
+
     def top_z(self, name: str) -> float:
         """Height of the object's highest point [m] (exact for a tilted block)."""
         if not self.is_block(name):
@@ -387,7 +384,7 @@ class ArmWorld(PybulletWorld[_ArmStreams]):
             raise WorldError(f"only blocks can be knocked, not {obj!r}; blocks: {list(self._block_names)}")
         if not at_s >= 0.0:
             raise ConfigError(f"knock time at_s={at_s!r}: accepted: a time >= 0 s")
-        self._knocks.append(_Knock(float(at_s), obj, kind))
+        self._knocks.append(Knock(float(at_s), obj, kind))
         self._knocks.sort(key=lambda k: k.at_s)
 
     @property
@@ -407,66 +404,9 @@ class ArmWorld(PybulletWorld[_ArmStreams]):
             return f"{name} is off the table (x = {x:.2f} m, y = {y:.2f} m, beyond its edge)"
         return ""
 
-    def _unknockable(self, obj: str) -> str:
-        return f"{obj} is held" if obj == self._suction.held else self.off_table(obj)
-
     def tower_of(self, obj: str) -> list[str]:
         """``obj`` and the blocks (not held, on the table) stacked in its column, bottom first."""
-        xy = self.object_position(obj)[:2]
-        members = [
-            b
-            for b in self._block_names
-            if b == obj
-            or (
-                not self._unknockable(b) and np.linalg.norm(self.object_position(b)[:2] - xy) < STACK_XY_TOL_M
-            )
-        ]
-        return sorted(members, key=lambda b: self.object_position(b)[2])
-
-    def _knock_target(self, knock: _Knock) -> tuple[str, str]:
-        """The block the knock hits and, when it cannot happen, why not."""
-        if knock.obj is not None:
-            why = self._unknockable(knock.obj)
-            if not why and knock.kind == "topple" and len(self.tower_of(knock.obj)) == 1:
-                why = f"{knock.obj} stands alone: nothing to topple"
-            return knock.obj, why
-        free = [b for b in self._block_names if not self._unknockable(b)]
-        if not free:
-            return "", "no block to knock: " + "; ".join(self._unknockable(b) for b in self._block_names)
-        tallest = max((self.tower_of(b) for b in free), key=lambda t: (len(t), self.top_z(t[-1])))
-        if knock.kind == "topple" and len(tallest) == 1:
-            return "", "no tower to topple: every block on the table stands alone"
-        return tallest[-1], ""
-
-    def _fire(self, knock: _Knock, rng: np.random.Generator) -> None:
-        cid = self._cid
-        angle = rng.uniform(0.0, 2 * np.pi)  # drawn even when skipped: later knocks keep their draws
-        direction = np.array([np.cos(angle), np.sin(angle), 0.0])
-        obj, why = self._knock_target(knock)
-        if why:
-            self._record(knock.kind, obj, f"{knock.kind} of {obj or 'a block'} skipped", why)
-            return
-        if knock.kind == "push":
-            velocity = PUSH_SPEED_M_S * direction
-            body = self._scene.bodies[obj]
-            p.resetBaseVelocity(body, linearVelocity=velocity.tolist(), physicsClientId=cid)
-            self._record(
-                "push", obj, f"{obj} pushed at {PUSH_SPEED_M_S:.1f} m/s towards {np.degrees(angle):.0f} deg"
-            )
-            return
-        tower = self.tower_of(obj)
-        base_z = min(self.object_position(b)[2] for b in tower)
-        spin = np.cross([0.0, 0.0, 1.0], direction) * 8.0  # [rad/s] tip the blocks over
-        for block in tower:
-            level = round((self.object_position(block)[2] - base_z) / (2 * BLOCK_HALF_M))
-            velocity = TOPPLE_SPEED_M_S * (1 + level) * direction
-            p.resetBaseVelocity(
-                self._scene.bodies[block],
-                linearVelocity=velocity.tolist(),
-                angularVelocity=spin.tolist(),
-                physicsClientId=cid,
-            )
-        self._record("topple", obj, f"tower {tower} toppled towards {np.degrees(angle):.0f} deg")
+        return tower_of(self, obj)
 
     def sample_place_offset(self, obj: str, receptacle: str) -> np.ndarray:
         """Draw the place-noise offset [m] (x, y) for placing ``obj`` on ``receptacle``; recorded."""
@@ -476,7 +416,7 @@ class ArmWorld(PybulletWorld[_ArmStreams]):
         radius_m = rng.uniform(0.0, self.config.place_noise_cm) / 100.0
         angle = rng.uniform(0.0, 2 * np.pi)
         offset = radius_m * np.array([np.cos(angle), np.sin(angle)])
-        self._record(
+        self.record_disturbance(
             "place_noise",
             obj,
             f"place of {obj} on {receptacle} offset by {radius_m * 100:.2f} cm "
@@ -484,7 +424,7 @@ class ArmWorld(PybulletWorld[_ArmStreams]):
         )
         return offset
 
-    def _record(self, kind: str, obj: str, description: str, skipped: str = "") -> None:
+    def record_disturbance(self, kind: str, obj: str, description: str, skipped: str = "") -> None:
         self.disturbances.append(Disturbance(self.time_s, kind, obj, description, skipped))
 
     # ------------------------------------------------------------------ camera
