@@ -29,6 +29,7 @@ class History:
     def __init__(self) -> None:
         self.steps: list[ExecutedStep] = []
         self.labels: list[str] = []  # the step label of each entry of ``steps``
+        self.messages: list[str] = []  # what each entry's skill said when it failed
         self.violations: list[Violation] = []
         self.sensed_at_failure: frozenset[Fact] = frozenset()  # from the last failed skill
         self.last_message = ""  # what the last skill that ended said (a failure's cause)
@@ -50,10 +51,11 @@ class History:
             step = self._planned.get(label) or Step(str(event["skill"]), tuple(event.get("args", ())))
             self.steps.append(ExecutedStep(step, "running"))
             self.labels.append(label)
+            self.messages.append("")
         elif kind == "skill_ended":
             outcome = event["outcome"]
-            self._set_outcome(str(event["step"]), outcome)
             self.last_message = str(event.get("message", ""))
+            self._set_outcome(str(event["step"]), outcome, self.last_message if outcome == "failed" else "")
             sensed = (parse_fact(s) for s in event.get("sensed", ()))
             self.sensed_at_failure = frozenset(f for f in sensed if f is not None)
         elif kind == "violation":
@@ -94,8 +96,12 @@ class History:
         return self.labels[-1] if self.labels else None
 
     def lines(self) -> list[str]:
-        """ "(1) Pick the red block: succeeded", one per executed step."""
-        return [f"{label}: {entry.outcome}" for label, entry in zip(self.labels, self.steps, strict=True)]
+        """One per executed step: "(1) Pick the red block: succeeded"; a failure says why:
+        "(3) Place the red block on the brown block: failed (nothing is held; ...)"."""
+        return [
+            f"{label}: {entry.outcome}" + (f" ({message})" if message else "")
+            for label, entry, message in zip(self.labels, self.steps, self.messages, strict=True)
+        ]
 
     def __getitem__(self, index: int) -> ExecutedStep:
         return self.steps[index]
@@ -112,8 +118,9 @@ class History:
     def __repr__(self) -> str:
         return f"History({len(self.steps)} steps, {len(self.violations)} violations)"
 
-    def _set_outcome(self, label: str, outcome: Outcome) -> None:
+    def _set_outcome(self, label: str, outcome: Outcome, message: str) -> None:
         for i in range(len(self.steps) - 1, -1, -1):
             if self.labels[i] == label and self.steps[i].outcome == "running":
                 self.steps[i] = dataclasses.replace(self.steps[i], outcome=outcome)
+                self.messages[i] = message
                 return
