@@ -1,16 +1,19 @@
 """Benchmark sweeps: many episodes over tasks, disturbances, strategies, seeds and episode indices,
 run in a local process pool or on a Ray cluster, appended to ``episodes.csv`` as each finishes.
 
-Every episode is determined by its job key (task, disturbance, strategy, seed, episode): its
-generator's seed is derived from (task, disturbance, seed, episode) alone, so every strategy
-meets the same layouts and disturbances, and results do not depend on the backend or the number
-of workers. Re-running with the same output folder skips the episodes already recorded.
+Every episode is determined by its job key: (task, disturbance, strategy, seed, episode) and
+the configuration it ran under (detector, planner and model, and the task's, strategy's and
+episode's options). Its generator's seed is derived from (task, disturbance, seed, episode)
+alone, so every strategy meets the same layouts and disturbances, and results do not depend on
+the backend or the number of workers. Re-running with the same output folder skips the
+episodes recorded under the same key and runs again those that crashed.
 """
 
 from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 import time
 import traceback
@@ -24,17 +27,30 @@ from typing import Any
 
 import numpy as np
 
+from doremi_bt import defaults
+from doremi_bt.bench_safety import check_ray_address, die_with_parent
+from doremi_bt.detector import ConfusionRates
 from doremi_bt.errors import ConfigError
 from doremi_bt.progress import Progress
-from doremi_bt.runner import RunSpec, run
+from doremi_bt.registry import DETECTORS, PLANNERS, STRATEGIES, TASKS
+from doremi_bt.runner import RunSpec, make_task, run, split_spec
 
 BACKENDS = ("process", "ray")
-KEY_FIELDS = ("task", "disturbance", "strategy", "seed", "episode")
+# Everything that changes an episode: rows recorded under another configuration are not reused.
+KEY_FIELDS = (
+    "task",
+    "disturbance",
+    "strategy",
+    "seed",
+    "episode",
+    "detector",
+    "planner",
+    "planner_model",
+    "config",  # JSON: task options, strategy options, detector period, replan budget, time limit
+)
 ROW_FIELDS = (
     *KEY_FIELDS,
     "episode_seed",
-    "detector",
-    "planner",
     "success",
     "exec_time_s",
     "replans",
@@ -77,10 +93,40 @@ class Job:
     detector: str = "oracle"
     planner: str = "rule"
     planner_model: str | None = None  # for planners serving several models (openai:URL)
+    strategy_options: Mapping[str, Any] = field(default_factory=dict)
+    detector_period_s: float = defaults.DETECTOR_PERIOD_S
+    max_replans: int = defaults.MAX_REPLANS
+    time_limit_s: float | None = None  # None: the task's own limit
+
+    @property
+    def config(self) -> str:
+        """The options beside the names, as canonical JSON (a column of the key)."""
+        return json.dumps(
+            {
+                "task_options": dict(self.setting.options),
+                "strategy_options": dict(self.strategy_options),
+                "detector_period_s": self.detector_period_s,
+                "max_replans": self.max_replans,
+                "time_limit_s": self.time_limit_s,
+            },
+            sort_keys=True,
+            separators=(",", ":"),
+            default=repr,
+        )
 
     @property
     def key(self) -> tuple[str, ...]:
-        return (self.setting.task, self.setting.disturbance, self.strategy, str(self.seed), str(self.episode))
+        return (
+            self.setting.task,
+            self.setting.disturbance,
+            self.strategy,
+            str(self.seed),
+            str(self.episode),
+            self.detector,
+            self.planner,
+            self.planner_model or "",
+            self.config,
+        )
 
     @property
     def episode_seed(self) -> int:
@@ -95,6 +141,10 @@ class Job:
             planner_model=self.planner_model,
             detector=self.detector,
             task_options=dict(self.setting.options),
+            strategy_options=dict(self.strategy_options),
+            detector_period_s=self.detector_period_s,
+            max_replans=self.max_replans,
+            time_limit_s=self.time_limit_s,
         )
 
 
@@ -112,16 +162,82 @@ def make_jobs(
     detector: str = "oracle",
     planner: str = "rule",
     planner_model: str | None = None,
+    **options: Any,
 ) -> list[Job]:
+    """Every episode of the grid; ``options`` are further ``Job`` fields (``strategy_options``,
+    ``detector_period_s``, ``max_replans``, ``time_limit_s``). The names are checked first."""
     if seeds < 1 or episodes < 1:
         raise ConfigError(f"need at least one seed and one episode, got seeds={seeds}, episodes={episodes}")
-    return [
-        Job(setting, strategy, seed, episode, detector, planner, planner_model)
+    if not settings or not strategies:
+        raise ConfigError(
+            f"the sweep is empty: {len(settings)} settings and {len(strategies)} strategies selected"
+        )
+    unknown = sorted(set(options) - {"strategy_options", "detector_period_s", "max_replans", "time_limit_s"})
+    if unknown:
+        raise ConfigError(f"make_jobs does not take {unknown}")
+    jobs = [
+        Job(setting, strategy, seed, episode, detector, planner, planner_model, **options)
         for setting in settings
         for strategy in strategies
         for seed in range(seeds)
         for episode in range(episodes)
     ]
+    validate_jobs(jobs)
+    return jobs
+
+
+def validate_jobs(jobs: Sequence[Job]) -> None:
+    """Check every name a sweep uses before its first episode: tasks, strategies (with their
+    options), detector and planner specs, and the episode options; raise a one-line
+    ``ConfigError`` or ``UnknownNameError`` for the first bad one. Task option values are the
+    task's to check, episode by episode (an out-of-range setting is a crashed row)."""
+    seen: set[tuple[Any, ...]] = set()
+    for job in jobs:
+        names = (job.setting.task, job.strategy, job.detector, job.planner, job.config)
+        if names in seen:
+            continue
+        seen.add(names)
+        TASKS.get(job.setting.task)
+        strategy = STRATEGIES.get(job.strategy)
+        _check_episode_options(job)
+        _check_detector(job.detector)
+        _check_planner(job.planner)
+        if job.strategy_options:
+            skills = make_task(job.setting.task, {}).skills
+            try:
+                strategy(skills, detector_period_s=job.detector_period_s, **job.strategy_options)
+            except TypeError as error:
+                raise ConfigError(f"strategy {job.strategy!r}: {error}") from None
+
+
+def _check_episode_options(job: Job) -> None:
+    period, limit, replans = job.detector_period_s, job.time_limit_s, job.max_replans
+    if not (isinstance(period, int | float) and math.isfinite(period) and period > 0):
+        raise ConfigError(f"the detector period must be a finite number of seconds > 0, got {period!r}")
+    if limit is not None and not (isinstance(limit, int | float) and math.isfinite(limit) and limit > 0):
+        raise ConfigError(f"the time limit must be a finite number of seconds > 0, got {limit!r}")
+    if not (isinstance(replans, int) and replans >= 0):
+        raise ConfigError(f"max replans must be an integer >= 0, got {replans!r}")
+
+
+def _check_detector(spec: str) -> None:
+    name, argument = split_spec(spec)
+    if name == "oracle":
+        if argument:
+            ConfusionRates.parse(argument)
+        return
+    DETECTORS.get(name)
+
+
+def _check_planner(spec: str) -> None:
+    name, argument = split_spec(spec)
+    if name == "rule":
+        return
+    if name == "script":
+        if not Path(argument).is_file():
+            raise ConfigError(f"plan script {argument!r} not found; use --planner script:PATH/TO/PLAN.txt")
+        return
+    PLANNERS.get(name)
 
 
 def run_job(job: Job) -> dict[str, Any]:
@@ -129,7 +245,7 @@ def run_job(job: Job) -> dict[str, Any]:
     start = time.perf_counter()
     row: dict[str, Any] = {name: "" for name in ROW_FIELDS}
     row.update(zip(KEY_FIELDS, job.key, strict=True))
-    row.update(episode_seed=job.episode_seed, detector=job.detector, planner=job.planner)
+    row.update(episode_seed=job.episode_seed)
     try:
         record = run(job.spec()).to_dict()
         for name in ROW_FIELDS:
@@ -143,20 +259,41 @@ def run_job(job: Job) -> dict[str, Any]:
 
 
 def read_rows(path: Path) -> list[dict[str, str]]:
-    """Complete rows of an episodes.csv; a row cut short by a killed run is dropped."""
+    """Complete rows of an episodes.csv; a row cut short by a killed run is dropped. Every row
+    has every field of ``ROW_FIELDS`` (a file from an older version lacks some: empty)."""
     if not path.is_file():
         return []
     with path.open(newline="", encoding="utf-8") as handle:
         rows = list(csv.DictReader(handle))
-    return [r for r in rows if None not in r.values() and r.get("wall_s", "") != ""]
+    return [
+        {**dict.fromkeys(ROW_FIELDS, ""), **r}
+        for r in rows
+        if None not in r.values() and None not in r and r.get("wall_s", "") != ""
+    ]
+
+
+def row_key(row: Mapping[str, Any]) -> tuple[str, ...]:
+    return tuple(str(row.get(k, "")) for k in KEY_FIELDS)
+
+
+def crashed(row: Mapping[str, Any]) -> bool:
+    """A row whose episode raised or whose worker died: it is run again on resume."""
+    return bool(row.get("error"))
 
 
 class EpisodeSink:
-    """Appends rows to episodes.csv, flushing each, after rewriting any complete old rows."""
+    """Appends rows to episodes.csv, flushing each, after rewriting the old complete rows: one
+    per key (a finished one before a crashed one), without the crashed rows of ``retry``."""
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, retry: Iterable[tuple[str, ...]] = ()) -> None:
         self.path = path
-        old = read_rows(path)
+        kept: dict[tuple[str, ...], dict[str, str]] = {}
+        for row in read_rows(path):
+            key = row_key(row)
+            if key not in kept or crashed(kept[key]) or not crashed(row):
+                kept[key] = row
+        again = set(retry)
+        old = [r for key, r in kept.items() if not (crashed(r) and key in again)]
         path.parent.mkdir(parents=True, exist_ok=True)
         temporary = path.with_suffix(".csv.tmp")
         with temporary.open("w", newline="", encoding="utf-8") as handle:
@@ -164,14 +301,15 @@ class EpisodeSink:
             writer.writeheader()
             writer.writerows({k: r.get(k, "") for k in ROW_FIELDS} for r in old)
         os.replace(temporary, path)
-        self.done = {tuple(r[k] for k in KEY_FIELDS) for r in old}
+        self.done = {row_key(r) for r in old if not crashed(r)}
         self._handle = path.open("a", newline="", encoding="utf-8")
         self._writer = csv.DictWriter(self._handle, fieldnames=ROW_FIELDS)
 
     def write(self, row: Mapping[str, Any]) -> None:
         self._writer.writerow(row)
         self._handle.flush()
-        self.done.add(tuple(str(row[k]) for k in KEY_FIELDS))
+        if not crashed(row):
+            self.done.add(row_key(row))
 
     def close(self) -> None:
         self._handle.close()
@@ -181,7 +319,8 @@ def _run_in_processes(jobs: list[Job], workers: int, sink: Callable[[dict[str, A
     attempts = dict.fromkeys((job.key for job in jobs), 0)
     queue = list(jobs)
     while queue:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        pool = ProcessPoolExecutor(workers, initializer=die_with_parent, initargs=(os.getpid(),))
+        with pool:
             futures: dict[Future[dict[str, Any]], Job] = {pool.submit(run_job, job): job for job in queue}
             queue = []
             pending = set(futures)
@@ -210,7 +349,10 @@ def _run_on_ray(
     if started_here:
         options: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}
         if address:
-            ray.init(address=address, **options)
+            try:
+                ray.init(address=address, **options)
+            except (ConnectionError, RuntimeError, ValueError) as error:  # reachable, but not Ray
+                raise ConfigError(f"cannot connect to the Ray cluster at {address!r}: {error}") from None
         else:  # a local Ray instance with one CPU per worker
             ray.init(num_cpus=workers, **options)
     try:
@@ -234,8 +376,6 @@ def _error_row(job: Job, message: str) -> dict[str, Any]:
     row.update(zip(KEY_FIELDS, job.key, strict=True))
     row.update(
         episode_seed=job.episode_seed,
-        detector=job.detector,
-        planner=job.planner,
         success=False,
         failure_reason="crashed",
         error=message,
@@ -259,10 +399,14 @@ def run_sweep(
     workers = workers if workers is not None else (os.cpu_count() or 1)
     if workers < 1:
         raise ConfigError(f"--workers must be >= 1, got {workers}")
-    path = Path(out_dir) / "episodes.csv"
-    sink = EpisodeSink(path)
     all_jobs = list(jobs)
+    validate_jobs(all_jobs)  # before any episode, and before the CSV is touched
+    if backend == "ray" and address:
+        check_ray_address(address)  # Ray itself would retry for minutes without a word
+    path = Path(out_dir) / "episodes.csv"
+    sink = EpisodeSink(path, retry={job.key for job in all_jobs})
     todo = [job for job in all_jobs if job.key not in sink.done]
+    workers = min(workers, max(len(todo), 1))  # no idle processes: at most one per episode
     bar = Progress(len(todo), skipped=len(all_jobs) - len(todo), enabled=progress)
 
     def record(row: dict[str, Any]) -> None:
@@ -270,7 +414,9 @@ def run_sweep(
         bar.advance(failed=bool(row.get("error")))
 
     try:
-        if backend == "ray":
+        if not todo:
+            pass
+        elif backend == "ray":
             _run_on_ray(todo, workers, address, record)
         elif workers == 1:
             for job in todo:

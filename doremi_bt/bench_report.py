@@ -218,7 +218,9 @@ def markdown_table(grid: Grid, rows: Sequence[Mapping[str, Any]]) -> str:
 
 def write_plots(grid: Grid, rows: Sequence[Mapping[str, Any]], out_dir: str | Path) -> list[Path]:
     """success.png (success vs disturbance per strategy, ours solid and the paper's dashed) and
-    time.png (execution time of the timed strategies)."""
+    time.png (execution time of the timed strategies); none for a grid without panels."""
+    if not grid.panels:
+        return []
     import matplotlib
 
     matplotlib.use("Agg")

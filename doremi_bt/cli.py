@@ -1,17 +1,36 @@
-"""The ``doremi-bt`` command line: run an episode, render a plan, replay a log, list what exists."""
+"""The ``doremi-bt`` command line: run an episode, render a plan, replay a log, list what exists.
+
+Bad input ends with one line on stderr, ``doremi-bt: error: <what was wrong; what is accepted>``,
+and exit status 2, never a traceback; what was already recorded is kept. Under ``run --json``
+stdout holds only the JSON record (the timeline goes to stderr).
+"""
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import os
 import sys
 import time
+import traceback
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
-from doremi_bt.bench import KEY_FIELDS, iter_settings, make_jobs, read_rows, run_sweep
+from doremi_bt.bench import iter_settings, make_jobs, read_rows, row_key, run_sweep
 from doremi_bt.bench_report import abort_table, markdown_table, write_plots
+from doremi_bt.cli_input import (
+    OneLineParser,
+    check_planner,
+    fail,
+    folder,
+    one_line,
+    package_version,
+    positive_seconds,
+    stdout_to_stderr,
+    utf8_file,
+)
 from doremi_bt.defaults import DETECTOR_PERIOD_S, MAX_REPLANS
 from doremi_bt.dumps import GRAPHVIZ_HINT, graphviz_available, write_tree_dumps
 from doremi_bt.errors import DoremiError
@@ -25,6 +44,10 @@ from doremi_bt.vlm import cli as vlm_cli
 
 EXIT_FAILED_EPISODE = 1
 EXIT_BAD_INPUT = 2
+EXIT_INTERNAL_ERROR = 3  # a bug: one line, and the traceback with DOREMI_BT_TRACEBACK=1
+EXIT_INTERRUPTED = 130
+EXIT_BROKEN_PIPE = 141  # the reader went away (``doremi-bt replay ... | head``), as SIGPIPE gives
+# ``--detector-timeout S`` runs the detector as "timed:S:<detector>" (doremi_bt.detector.TimedDetector).
 # CLI flag -> task option; only flags the user gives are passed, and the task rejects what it lacks.
 # The time flags pass one number as a float, several ("3.0,6.5") as text the task parses and checks.
 TASK_FLAGS = {
@@ -61,7 +84,8 @@ def _options(pairs: Sequence[str]) -> dict[str, Any]:
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="doremi-bt", description=__doc__)
+    parser = OneLineParser(prog="doremi-bt", description=__doc__)
+    parser.add_argument("--version", action="version", version=f"doremi-bt {package_version()}")
     commands = parser.add_subparsers(dest="command", required=True)
 
     run_cmd = commands.add_parser("run", help="run one episode and print its timeline")
@@ -76,11 +100,19 @@ def _parser() -> argparse.ArgumentParser:
     )
     run_cmd.add_argument("--detector", default="oracle", help="oracle | a registered detector[:ARG]")
     run_cmd.add_argument(
+        "--detector-timeout",
+        type=float,
+        metavar="S",
+        help="wall-clock budget per detector call [s]; overrunning it ends the episode (DetectorError)",
+    )
+    run_cmd.add_argument(
         "--dump-dir", default="out", help="where tree dumps, events.jsonl and record.json go"
     )
     run_cmd.add_argument("--no-images", action="store_true", help="skip SVG/PNG dumps")
     run_cmd.add_argument(
-        "--json", action="store_true", help="print the episode record as one JSON object last"
+        "--json",
+        action="store_true",
+        help="print only the episode record, as one JSON object, on stdout (the timeline goes to stderr)",
     )
     run_cmd.add_argument(
         "--period", type=float, default=DETECTOR_PERIOD_S, help="detector period Δt in sim seconds"
@@ -152,13 +184,20 @@ def _run(args: argparse.Namespace) -> int:
         if isinstance(task_options.get(option), str):
             task_options[option] = _value(task_options[option])
     task_options.update(_options(args.task_option))
+    positive_seconds("--time-limit", args.time_limit)
+    positive_seconds("--detector-timeout", args.detector_timeout)
+    check_planner(args.planner, args.model)
+    out = folder(args.dump_dir, "--dump-dir")
+    detector = args.detector
+    if args.detector_timeout is not None:
+        detector = f"timed:{args.detector_timeout!r}:{detector}"
     spec = RunSpec(
         task=args.task,
         strategy=args.strategy,
         seed=args.seed,
         planner=args.planner,
         planner_model=args.model,
-        detector=args.detector,
+        detector=detector,
         task_options=task_options,
         strategy_options=_options(args.strategy_option),
         detector_period_s=args.period,
@@ -168,50 +207,69 @@ def _run(args: argparse.Namespace) -> int:
         images=not args.no_images,
         gui=args.gui,
     )
-    record = run(spec)
-    out = Path(args.dump_dir)
-    print(f"{record.task} · strategy {record.strategy} · seed {record.seed}")
+    if not args.json:
+        record = run(spec)
+        _report(record, out, args, sys.stdout)
+        return 0 if record.success else EXIT_FAILED_EPISODE
+    with stdout_to_stderr():
+        record = run(spec)
+        _report(record, out, args, sys.stderr)
+    keys = (
+        "task",
+        "strategy",
+        "seed",
+        "success",
+        "exec_time_s",
+        "replans",
+        "detector_queries",
+        "violations",
+        "failure_reason",
+    )
+    full = record.to_dict()
+    print(json.dumps({**{k: full[k] for k in keys}, **{k: v for k, v in full.items() if k not in keys}}))
+    return 0 if record.success else EXIT_FAILED_EPISODE
+
+
+def _report(record: Any, out: Path, args: argparse.Namespace, stream: TextIO) -> None:
+    """The timeline and the result, for a person."""
+
+    def say(text: str) -> None:
+        print(text, file=stream)
+
+    say(f"{record.task} · strategy {record.strategy} · seed {record.seed}")
     for line in format_timeline(read_events(out / "events.jsonl")):
-        print(line)
+        say(line)
     result = "SUCCESS" if record.success else f"FAILURE ({record.failure_reason})"
     settled = f" (the goal then held {record.settled_s:.2f} s, the robot idle)" if record.settled_s else ""
-    print(
+    say(
         f"result: {result}: the plan ended at {record.exec_time_s:.2f} s of sim time{settled}; "
         f"{record.replans} replan(s), {record.detector_queries} detector queries, "
         f"{len(record.violations)} violation(s), {record.false_aborts} false abort(s)"
     )
     if record.reaction_latencies_s:
-        print(
+        say(
             "reaction latency (the violated constraint became false -> skill aborted): "
             + ", ".join(f"{x:.2f} s" for x in record.reaction_latencies_s)
         )
-    print(
+    if record.unconstrained_steps:
+        say(
+            f"unmonitored: {len(record.unconstrained_steps)} step(s) planned without constraints, "
+            f"which no detector watched: {'; '.join(record.unconstrained_steps)}"
+        )
+    say(
         f"dumps and event log: {out}/"
         + ("" if graphviz_available() or args.no_images else f"  ({GRAPHVIZ_HINT})")
     )
-    if args.json:
-        keys = (
-            "task",
-            "strategy",
-            "seed",
-            "success",
-            "exec_time_s",
-            "replans",
-            "detector_queries",
-            "violations",
-            "failure_reason",
-        )
-        full = record.to_dict()
-        print(json.dumps({**{k: full[k] for k in keys}, **{k: v for k, v in full.items() if k not in keys}}))
-    return 0 if record.success else EXIT_FAILED_EPISODE
 
 
 def _render(args: argparse.Namespace) -> int:
     path = Path(args.planfile)
     if not path.is_file():
         raise DoremiError(f"plan file {args.planfile!r} not found")
+    text = utf8_file(path, "plan file")
     task = make_task(args.task, {})
-    lines = parse_plan(path.read_text(encoding="utf-8"), task.skills.actions())
+    lines = parse_plan(text, task.skills.actions())
+    folder(args.out, "--out")
     steps = [line.step for line in lines if line.step is not None]
     strategy = STRATEGIES.get(args.strategy)(task.skills)
     root = strategy.root(strategy.plan_tree(steps, start_index=lines[0].index or 1))
@@ -229,27 +287,46 @@ def _replay(args: argparse.Namespace) -> int:
         raise DoremiError(
             f"event log {args.log!r} not found; 'doremi-bt run' writes one as DUMP_DIR/events.jsonl"
         )
-    for line in replay_lines(
-        read_events(path), ticks=set(args.tick) if args.tick else None, changes_only=args.changes
-    ):
+    utf8_file(path, "event log")
+    events = read_events(path)
+    wanted = set(args.tick) if args.tick else None
+    lines = replay_lines(events, ticks=wanted, changes_only=args.changes)
+    if wanted is not None:
+        logged = {e.get("tick") for e in events if isinstance(e, dict) and e.get("kind") == "tick"}
+        missing = sorted(wanted - logged)
+        if missing:
+            ticks = [t for t in logged if isinstance(t, int)]
+            held = f"ticks {min(ticks)} to {max(ticks)}" if ticks else "no ticks"
+            absent = ", ".join(map(str, missing))
+            raise DoremiError(f"no tick {absent} in {args.log}; accepted: one of its {held}")
+    for line in lines:
         print(line)
     return 0
 
 
-def _csv_list(text: str | None) -> list[str] | None:
-    return [part.strip() for part in text.split(",") if part.strip()] if text else None
+def _csv_list(text: str | None, flag: str) -> list[str] | None:
+    if text is None:
+        return None
+    names = [part.strip() for part in text.split(",") if part.strip()]
+    if not names:
+        fail(f"{flag} {text!r} names nothing; accepted: comma-separated names, e.g. {flag} stack,pick-place")
+    return names
 
 
 def _bench(args: argparse.Namespace) -> int:
     grid = BENCHMARKS.get(args.grid)
-    strategies = _csv_list(args.strategies) or list(grid.strategies)
+    strategies = _csv_list(args.strategies, "--strategies") or list(grid.strategies)
     for name in strategies:
         STRATEGIES.get(name)  # an unknown strategy fails before any episode runs
-    settings = list(iter_settings(grid.settings, _csv_list(args.tasks), _csv_list(args.disturbances)))
+    check_planner(args.planner, args.model)
+    tasks, disturbances = _csv_list(args.tasks, "--tasks"), _csv_list(args.disturbances, "--disturbances")
+    settings = list(iter_settings(grid.settings, tasks, disturbances))
     seeds = args.seeds if args.seeds is not None else grid.seeds
     episodes = args.episodes if args.episodes is not None else grid.episodes
     jobs = make_jobs(settings, strategies, seeds, episodes, args.detector, args.planner, args.model)
-    out = Path(args.out or f"out/bench-{args.grid}")
+    out = folder(args.out if args.out is not None else f"out/bench-{args.grid}", "--out")
+    if (out / "episodes.csv").exists():
+        utf8_file(out / "episodes.csv", "recorded sweep")
     start = time.perf_counter()
     path = run_sweep(
         jobs,
@@ -261,7 +338,7 @@ def _bench(args: argparse.Namespace) -> int:
     )
     wall_s = time.perf_counter() - start
     keys = {job.key for job in jobs}
-    rows = [r for r in read_rows(path) if tuple(r[k] for k in KEY_FIELDS) in keys]
+    rows = [r for r in read_rows(path) if row_key(r) in keys]
     aborts = abort_table(grid, rows)
     table = markdown_table(grid, rows) + ("\n" + aborts if aborts else "")
     (out / "table.md").write_text(table, encoding="utf-8")
@@ -288,23 +365,56 @@ def _list() -> int:
     return 0
 
 
+def _dispatch(args: argparse.Namespace) -> int:
+    if args.command == "run":
+        return _run(args)
+    if args.command == "render":
+        return _render(args)
+    if args.command == "replay":
+        return _replay(args)
+    if args.command == "bench":
+        return _bench(args)
+    if args.command == "detector":
+        return vlm_cli.run(args)
+    return _list()
+
+
+def _say_error(text: str) -> None:
+    with contextlib.suppress(OSError, ValueError):
+        print(f"doremi-bt: error: {one_line(text)}", file=sys.stderr)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
-        if args.command == "run":
-            return _run(args)
-        if args.command == "render":
-            return _render(args)
-        if args.command == "replay":
-            return _replay(args)
-        if args.command == "bench":
-            return _bench(args)
-        if args.command == "detector":
-            return vlm_cli.run(args)
-        return _list()
+        return _dispatch(args)
     except DoremiError as error:
-        print(f"doremi-bt: error: {error}", file=sys.stderr)
+        _say_error(str(error))
         return EXIT_BAD_INPUT
+    except BrokenPipeError:
+        # The reader stopped reading: end quietly, and keep Python's exit flush off the pipe.
+        with contextlib.suppress(OSError, ValueError, AttributeError):
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+        return EXIT_BROKEN_PIPE
+    except UnicodeDecodeError as error:
+        _say_error(f"input is not UTF-8 text (byte {error.start}: {error.reason}); accepted: UTF-8 text")
+        return EXIT_BAD_INPUT
+    except OSError as error:
+        where = f" {error.filename!r}" if error.filename else ""
+        _say_error(f"cannot use{where}: {error.strerror or error}")
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        _say_error("interrupted; what was recorded so far is kept")
+        return EXIT_INTERRUPTED
+    except Exception as error:  # a bug: still one line, the traceback on request
+        if os.environ.get("DOREMI_BT_TRACEBACK"):
+            traceback.print_exc()
+        _say_error(
+            f"internal error {type(error).__name__}: {error} (a bug: please report it; "
+            f"DOREMI_BT_TRACEBACK=1 shows where)"
+        )
+        return EXIT_INTERNAL_ERROR
 
 
 if __name__ == "__main__":

@@ -2,17 +2,25 @@
 
 A detector returns one answer per constraint, in order: a probability that it holds (a float in
 [0, 1], as a VLM scoring Yes against No gives) or a verdict (a bool, as an oracle gives).
-``to_verdicts`` normalises both into ``Verdict``s.
+``to_verdicts`` normalises both into ``Verdict``s, refusing anything else (a string, NaN, a
+probability outside [0, 1]); numpy's scalars count as the numbers and bools they are.
+``TimedDetector`` gives each call a time budget, so a detector that hangs ends the episode with
+a ``DetectorError`` instead of stalling it.
 """
 
 from __future__ import annotations
 
 import math
+import numbers
+import queue
+import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
-from doremi_bt.errors import DetectorError, UnknownNameError
+import numpy as np
+
+from doremi_bt.errors import ConfigError, DetectorError, UnknownNameError
 from doremi_bt.facts import FACT_FORMS, Fact, parse_fact
 from doremi_bt.plan import Constraint
 
@@ -25,6 +33,21 @@ class Verdict:
 
     satisfied: bool
     probability: float | None = None
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.satisfied, (bool, np.bool_)):
+            raise DetectorError(
+                f"Verdict(satisfied={self.satisfied!r}): satisfied must be a bool (True: the "
+                f"constraint holds), got {type(self.satisfied).__name__}"
+            )
+        object.__setattr__(self, "satisfied", bool(self.satisfied))
+        if self.probability is not None:
+            probability = _probability(self.probability)
+            if probability is None:
+                raise DetectorError(
+                    f"Verdict(probability={self.probability!r}): accepted: None or a probability in [0, 1]"
+                )
+            object.__setattr__(self, "probability", probability)
 
     def __str__(self) -> str:
         word = "yes" if self.satisfied else "no"
@@ -42,10 +65,20 @@ class Detector(Protocol):
     def detect(self, observation: Any, constraints: Sequence[Constraint]) -> Sequence[Answer | Verdict]: ...
 
 
+def _probability(value: Any) -> float | None:
+    """``value`` as a float in [0, 1] (numpy scalars included), or ``None`` when it is not one."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        return None
+    number = float(value)
+    return number if 0.0 <= number <= 1.0 else None  # NaN fails both comparisons
+
+
 def to_verdicts(
     answers: Sequence[Answer | Verdict], constraints: Sequence[Constraint], threshold: float = 0.5
 ) -> list[Verdict]:
     """Normalise a detector's answers, rejecting a wrong count or a value that is not an answer."""
+    if isinstance(answers, np.ndarray) and answers.ndim == 1:
+        answers = list(answers)
     if isinstance(answers, (str, bytes)) or not isinstance(answers, Sequence):
         raise DetectorError(
             f"detector returned {type(answers).__name__}; expected a sequence of one probability "
@@ -58,16 +91,17 @@ def to_verdicts(
         )
     verdicts = []
     for answer, constraint in zip(answers, constraints, strict=True):
+        probability = _probability(answer)
         if isinstance(answer, Verdict):
             verdicts.append(answer)
-        elif isinstance(answer, bool):
-            verdicts.append(Verdict(answer))
-        elif isinstance(answer, (int, float)) and not math.isnan(answer) and 0.0 <= answer <= 1.0:
-            verdicts.append(Verdict(float(answer) >= threshold, float(answer)))
+        elif isinstance(answer, (bool, np.bool_)):
+            verdicts.append(Verdict(bool(answer)))
+        elif probability is not None:
+            verdicts.append(Verdict(probability >= threshold, probability))
         else:
             raise DetectorError(
-                f"detector answered {answer!r} for {constraint.text!r}; expected a probability in [0, 1] "
-                f"or a bool"
+                f"detector answered {answer!r} ({type(answer).__name__}) for {constraint.text!r}; "
+                f"expected a probability in [0, 1], a bool or a Verdict"
             )
     return verdicts
 
@@ -84,17 +118,87 @@ def ask_detector(
     try:
         return to_verdicts(detector.detect(observation, constraints), constraints)
     except DetectorError as error:
-        raise DetectorError(f"{error} (while checking {purpose!r} at t={now_s:.2f} s)") from error
+        raise DetectorError(
+            f"detector {detector_name(detector)}: {error} (while checking {purpose!r} at t={now_s:.2f} s)"
+        ) from error
     except Exception as error:  # any detector bug becomes a clear, attributable error
         raise DetectorError(
-            f"detector {type(detector).__name__} raised {error!r} while checking {purpose!r} "
+            f"detector {detector_name(detector)} raised {error!r} while checking {purpose!r} "
             f"at t={now_s:.2f} s on {[c.text for c in constraints]}"
         ) from error
+
+
+def detector_name(detector: Any) -> str:
+    """The detector's class name, looking through a ``TimedDetector``."""
+    while isinstance(detector, TimedDetector):
+        detector = detector.inner
+    return type(detector).__name__
+
+
+class TimedDetector:
+    """Gives every ``detect`` call of ``inner`` a budget of ``timeout_s`` wall-clock seconds.
+
+    The call runs in one worker thread (a daemon, the same thread every time, so a model's
+    thread-bound state stays put); a call that overruns raises a ``DetectorError`` naming the
+    budget, and every later call is refused at once, since the worker is still stuck. Python
+    cannot stop a thread: the hung call goes on in the background until the process exits.
+    """
+
+    def __init__(self, inner: Detector, timeout_s: float) -> None:
+        if isinstance(timeout_s, bool) or not isinstance(timeout_s, numbers.Real):
+            raise ConfigError(f"detector timeout must be a number of seconds > 0, got {timeout_s!r}")
+        if not (math.isfinite(timeout_s) and timeout_s > 0):
+            raise ConfigError(f"detector timeout must be a finite number of seconds > 0, got {timeout_s!r}")
+        self.inner: Detector = inner
+        self.timeout_s: float = float(timeout_s)
+        self._requests: queue.Queue[tuple[Any, Sequence[Constraint]]] = queue.Queue()
+        self._replies: queue.Queue[tuple[bool, Any]] = queue.Queue()
+        self._worker: threading.Thread | None = None
+        self._stuck: bool = False
+
+    @property
+    def confirmations(self) -> Any:
+        return getattr(self.inner, "confirmations", 1)
+
+    def _serve(self) -> None:
+        while True:
+            observation, constraints = self._requests.get()
+            try:
+                self._replies.put((True, self.inner.detect(observation, constraints)))
+            except BaseException as error:  # handed to the caller's thread, which raises it
+                self._replies.put((False, error))
+
+    def detect(self, observation: Any, constraints: Sequence[Constraint]) -> Any:
+        name = detector_name(self.inner)
+        if self._stuck:
+            raise DetectorError(
+                f"detector {name} is still busy with a call that overran its {self.timeout_s:g} s budget"
+            )
+        if self._worker is None:
+            self._worker = threading.Thread(target=self._serve, name=f"detector-{name}", daemon=True)
+            self._worker.start()
+        self._requests.put((observation, constraints))
+        try:
+            ok, value = self._replies.get(timeout=self.timeout_s)
+        except queue.Empty:
+            self._stuck = True
+            raise DetectorError(
+                f"detector {name} did not answer within its {self.timeout_s:g} s budget "
+                f"(--detector-timeout); accepted: an answer per call within the budget"
+            ) from None
+        if not ok:
+            raise value
+        return value
+
+    def __repr__(self) -> str:
+        return f"TimedDetector({self.inner!r}, timeout_s={self.timeout_s:g})"
 
 
 def detector_confirmations(detector: Detector) -> int:
     """The consecutive "No" answers a detector asks for before a violation counts (default 1)."""
     asked = getattr(detector, "confirmations", 1)
+    if isinstance(asked, np.integer):
+        asked = int(asked)
     if not (isinstance(asked, int) and not isinstance(asked, bool) and asked >= 1):
         raise DetectorError(
             f"detector {type(detector).__name__} asks for confirmations={asked!r}; accepted: an integer >= 1"

@@ -435,9 +435,13 @@ class Episode:
                 self.emit("error", message=f"while stopping the tree: {error!r}")
 
     def _failing_node(self) -> str:
+        """The leaf that failed the tree, and what it said (a skill's cause, a check's verdict)."""
         assert self.tree is not None
         failed = [n for _, n in pre_order(self.tree.root) if n.status == Status.FAILURE and not n.children]
-        return repr(failed[0].name) if failed else repr(self.tree.root.name)
+        if not failed:
+            return repr(self.tree.root.name)
+        said = failed[0].feedback_message
+        return repr(failed[0].name) + (f" ({said})" if said else "")
 
     def _status_string(self) -> str:
         # The node list only changes when the plan is swapped; _log_tree refreshes it then.

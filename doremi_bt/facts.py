@@ -14,10 +14,13 @@ from doremi_bt.errors import PlanParseError
 
 _ARTICLE = r"(?:the\s+|a\s+|an\s+)?"
 _NAME = r"([a-z0-9][a-z0-9 _-]*?)"
+# A name before " is ...": words without the word "is", so the sentence splits at its first "is"
+# and matching stays linear in the text (a name that may hold "is" backtracks quadratically).
+_SUBJECT = r"([a-z0-9][a-z0-9_-]*(?: (?!is(?: |$))[a-z0-9_-]+)*?)"
 _PATTERNS: tuple[tuple[str, re.Pattern[str]], ...] = (
     ("holding", re.compile(rf"^{_ARTICLE}robot\s+is\s+(not\s+)?holding\s+{_ARTICLE}{_NAME}$")),
-    ("on", re.compile(rf"^{_ARTICLE}{_NAME}\s+is\s+(not\s+)?on\s+(?:top\s+of\s+)?{_ARTICLE}{_NAME}$")),
-    ("in", re.compile(rf"^{_ARTICLE}{_NAME}\s+is\s+(not\s+)?in(?:side)?\s+{_ARTICLE}{_NAME}$")),
+    ("on", re.compile(rf"^{_ARTICLE}{_SUBJECT}\s+is\s+(not\s+)?on\s+(?:top\s+of\s+)?{_ARTICLE}{_NAME}$")),
+    ("in", re.compile(rf"^{_ARTICLE}{_SUBJECT}\s+is\s+(not\s+)?in(?:side)?\s+{_ARTICLE}{_NAME}$")),
     ("at", re.compile(rf"^{_ARTICLE}robot\s+is\s+(not\s+)?at\s+{_ARTICLE}{_NAME}$")),
     ("path_clear", re.compile(rf"^{_ARTICLE}path\s+in\s+front\s+is\s+(not\s+)?clear$")),
     # Upright (a humanoid that has not fallen): "is standing", "is not standing"; "has fallen" negates.

@@ -6,8 +6,11 @@ A plan line reads::
     the brown block], [Detector feedback: the red block is not on the brown block],
 
 ``parse_line`` turns such text into a ``PlanLine`` and ``render_line`` writes it back; the two
-round-trip. The action phrase ("Pick the green block") is matched against ``ActionTemplate``s,
-which map it to a skill name and its arguments.
+round-trip: a field that would not read back the same (a line break of any kind, a reserved
+character, an argument that repeats a template's words) is refused when the step is made or
+rendered. The action phrase ("Pick the green block") is matched against ``ActionTemplate``s,
+which map it to a skill name and its arguments. Parsing takes time linear in the text: no
+backtracking regular expression sees planner text.
 """
 
 from __future__ import annotations
@@ -23,21 +26,37 @@ EXPECTED_FORM = (
     "(N) <action>, [Constraint: <constraint>, <constraint>, ...], [Detector feedback: <text>],"
     "  e.g. '(1) Pick the red block, [Constraint: The robot is holding red block],'"
 )
+# Every character ``str.splitlines`` breaks a line at: a field holding one would split its line.
+LINE_BREAKS = frozenset("\n\r\x0b\x0c\x1c\x1d\x1e\x85\u2028\u2029")
 # Characters that delimit the format and so cannot appear inside its fields.
-_RESERVED = frozenset("[]\n\r")
+_RESERVED = frozenset("[]") | LINE_BREAKS
+MAX_INDEX_DIGITS = 9  # step numbers up to 999,999,999
+_SHOWN_CHARS = 160  # longer text is cut in error messages
+
+
+def shown(text: str) -> str:
+    """``repr(text)``, cut to a readable length for an error message."""
+    if len(text) <= _SHOWN_CHARS:
+        return repr(text)
+    return f"{text[: _SHOWN_CHARS // 2]!r}... ({len(text)} characters)"
+
+
 FEEDBACK_SOURCES = ("Detector feedback", "Success detector", "Scene description", "Progress")
 DONE_WORDS = ("done", "finished", "task complete")
 
 
-def _check_field(kind: str, text: str, *, allow_comma: bool) -> str:
+def _check_field(kind: str, text: object, *, allow_comma: bool) -> str:
+    if not isinstance(text, str):
+        raise PlanParseError(f"{kind} must be text (str), got {type(text).__name__} {text!r}")
     stripped = text.strip()
     if not stripped:
         raise PlanParseError(f"empty {kind}; expected the form {EXPECTED_FORM}")
     bad = sorted(c for c in set(stripped) if c in _RESERVED or (c == "," and not allow_comma))
     if bad:
         raise PlanParseError(
-            f"{kind} {stripped!r} contains {''.join(bad)!r}, which the plan format reserves "
-            f"(',' separates constraints, '[' and ']' delimit fields)"
+            f"{kind} {shown(stripped)} contains {''.join(bad)!r}, which the plan format reserves "
+            f"(',' separates constraints, '[' and ']' delimit fields, and no line break of any "
+            f"kind may split a line)"
         )
     return stripped
 
@@ -64,11 +83,21 @@ class Step:
     constraints: tuple[Constraint, ...] = ()
 
     def __post_init__(self) -> None:
-        if not self.skill or not self.skill.strip():
+        if not isinstance(self.skill, str) or not self.skill.strip():
             raise PlanParseError("a step needs a skill name, e.g. Step('pick', ('red block',))")
-        object.__setattr__(self, "args", tuple(self.args))
+        if isinstance(self.args, str):
+            raise PlanParseError(f"a step's args are a tuple of names, e.g. ({self.args!r},), not a str")
+        args = []
         for arg in self.args:
-            _check_field(f"argument of {self.skill}", arg, allow_comma=False)
+            # Names are read back with single spaces between words: store them so.
+            text = " ".join(_check_field(f"argument of {self.skill}", arg, allow_comma=False).split())
+            if text.endswith("."):
+                raise PlanParseError(
+                    f"argument {shown(text)} of {self.skill} ends with '.', which the plan format "
+                    f"reads as the end of the line; accepted: a name without a trailing '.'"
+                )
+            args.append(text)
+        object.__setattr__(self, "args", tuple(args))
         object.__setattr__(
             self,
             "constraints",
@@ -100,30 +129,81 @@ class PlanLine:
     step: Step | None
     feedback: tuple[Feedback, ...] = field(default=())
 
+    def __post_init__(self) -> None:
+        index = self.index
+        if index is not None and not (
+            isinstance(index, int) and not isinstance(index, bool) and 0 <= index < 10**MAX_INDEX_DIGITS
+        ):
+            raise PlanParseError(
+                f"step number {index!r} is not usable; accepted: None or an integer in "
+                f"[0, {10**MAX_INDEX_DIGITS - 1}]"
+            )
+        object.__setattr__(self, "feedback", tuple(self.feedback))
+
     @property
     def done(self) -> bool:
         return self.step is None
 
 
 class ActionTemplate:
-    """Maps an action phrase such as ``"Place the {obj} on the {receptacle}"`` to a skill and args."""
+    """Maps an action phrase such as ``"Place the {obj} on the {receptacle}"`` to a skill and args.
+
+    The phrase is matched word by word (case and spacing do not matter): the template's words
+    must appear as written, and each slot takes one or more words up to the first occurrence of
+    the words that follow it, so matching takes time linear in the phrase. Each slot must stand
+    apart from the words around it, as in the examples; ``match`` returns the slots' names with
+    single spaces between their words.
+    """
 
     def __init__(self, skill: str, pattern: str) -> None:
         self.skill = skill
         self.pattern = pattern
         self.slots = tuple(name for _, name, _, _ in Formatter().parse(pattern) if name)
-        parts = []
-        for literal, name, _, _ in Formatter().parse(pattern):
-            parts.append(r"\s+".join(re.escape(word) for word in literal.split(" ")))
-            if name:
-                parts.append(rf"(?P<{name}>[^,\[\]]+?)")
-        self._regex = re.compile("^" + "".join(parts) + "$", re.IGNORECASE)
+        # _runs[i] are the words before slot i (the last run: after the last slot), lower case.
+        self._runs: list[tuple[str, ...]] = []
+        pieces = list(Formatter().parse(pattern))
+        for number, (literal, name, _, _) in enumerate(pieces):
+            self._runs.append(tuple(word.lower() for word in literal.split()))
+            if name is None:
+                continue
+            after = pieces[number + 1][0] if number + 1 < len(pieces) else ""
+            apart_before = (number == 0 and not literal) or literal[-1:].isspace()
+            apart_after = number + 1 == len(pieces) or after[:1].isspace()
+            if not (name and apart_before and apart_after):
+                raise PlanParseError(
+                    f"action template {pattern!r}: each slot needs a name and spaces around it, "
+                    f"e.g. 'Place the {{obj}} on the {{receptacle}}'"
+                )
+        if len(self._runs) == len(self.slots):
+            self._runs.append(())
 
     def match(self, phrase: str) -> tuple[str, ...] | None:
-        found = self._regex.match(phrase.strip())
-        if found is None:
+        words = list(_WORD.finditer(phrase))
+        tokens = [found.group().lower() for found in words]
+        if not self.slots:
+            return () if tuple(tokens) == self._runs[0] else None
+        first, last = self._runs[0], self._runs[-1]
+        end = len(tokens) - len(last)
+        if end <= len(first) or tuple(tokens[: len(first)]) != first or tuple(tokens[end:]) != last:
             return None
-        return tuple(found.group(slot).strip() for slot in self.slots)
+        position = len(first)
+        bounds = []
+        for run in self._runs[1:-1]:  # the words between two slots
+            found = _find_run(tokens, run, position + 1, end - len(run) - 1)
+            if found < 0:
+                return None
+            bounds.append((position, found))
+            position = found + len(run)
+        if position >= end:
+            return None
+        bounds.append((position, end))
+        args = []
+        for start, stop in bounds:
+            text = " ".join(phrase[words[start].start() : words[stop - 1].end()].split())
+            if "," in text or "[" in text or "]" in text:
+                return None
+            args.append(text)
+        return tuple(args)
 
     def render(self, args: Sequence[str]) -> str:
         if len(args) != len(self.slots):
@@ -135,6 +215,18 @@ class ActionTemplate:
 
     def __repr__(self) -> str:
         return f"ActionTemplate({self.skill!r}, {self.pattern!r})"
+
+
+_WORD = re.compile(r"\S+")
+
+
+def _find_run(tokens: Sequence[str], run: tuple[str, ...], start: int, last_start: int) -> int:
+    """The first index >= ``start`` and <= ``last_start`` where ``run`` begins in ``tokens``, or -1."""
+    width = len(run)
+    for at in range(start, last_start + 1):
+        if tokens[at] == run[0] and tuple(tokens[at : at + width]) == run:
+            return at
+    return -1
 
 
 # The arm vocabulary of the paper; skill registries bring their own templates.
@@ -159,7 +251,7 @@ def parse_action(
         args = template.match(phrase)
         if args is not None:
             return template.skill, args
-    raise PlanParseError(f"unknown action {phrase.strip()!r}; {_expected(actions)}")
+    raise PlanParseError(f"unknown action {shown(phrase.strip())}; {_expected(actions)}")
 
 
 def parse_line(text: str, actions: Sequence[ActionTemplate] = STANDARD_ACTIONS) -> PlanLine:
@@ -168,13 +260,18 @@ def parse_line(text: str, actions: Sequence[ActionTemplate] = STANDARD_ACTIONS) 
     if not source:
         raise PlanParseError(f"empty plan line; {_expected(actions)}")
     index_match = _INDEX.match(source)
+    if index_match and len(index_match.group(1)) > MAX_INDEX_DIGITS:
+        raise PlanParseError(
+            f"step number ({index_match.group(1)[:12]}...) has {len(index_match.group(1))} digits; "
+            f"accepted: at most {MAX_INDEX_DIGITS} digits; {_expected(actions)}"
+        )
     index = int(index_match.group(1)) if index_match else None
     body = source[index_match.end() :] if index_match else source
     bracket = body.find("[")
     action = (body if bracket < 0 else body[:bracket]).strip().rstrip(",.").strip()
     rest = "" if bracket < 0 else body[bracket:]
     if "]" in action:
-        raise PlanParseError(f"unbalanced ']' in {source!r}; {_expected(actions)}")
+        raise PlanParseError(f"unbalanced ']' in {shown(source)}; {_expected(actions)}")
 
     constraints: list[Constraint] = []
     feedback: list[Feedback] = []
@@ -185,24 +282,27 @@ def parse_line(text: str, actions: Sequence[ActionTemplate] = STANDARD_ACTIONS) 
             position += 1
             continue
         if char != "[":
-            raise PlanParseError(f"unexpected text {rest[position:]!r} in {source!r}; {_expected(actions)}")
+            raise PlanParseError(
+                f"unexpected text {shown(rest[position:])} in {shown(source)}; {_expected(actions)}"
+            )
         close = rest.find("]", position)
         nested = rest.find("[", position + 1)
         if close < 0 or (0 <= nested < close):
-            raise PlanParseError(f"unbalanced '[' in {source!r}; {_expected(actions)}")
+            raise PlanParseError(f"unbalanced '[' in {shown(source)}; {_expected(actions)}")
         label, colon, content = rest[position + 1 : close].partition(":")
         if not colon:
             raise PlanParseError(
-                f"field {rest[position : close + 1]!r} in {source!r} has no 'label:'; {_expected(actions)}"
+                f"field {shown(rest[position : close + 1])} in {shown(source)} has no 'label:'; "
+                f"{_expected(actions)}"
             )
         _add_field(label.strip(), content, source, constraints, feedback, actions)
         position = close + 1
 
     if not action:
-        raise PlanParseError(f"no action in {source!r}; {_expected(actions)}")
-    if action.lower() in DONE_WORDS:
+        raise PlanParseError(f"no action in {shown(source)}; {_expected(actions)}")
+    if " ".join(action.lower().split()) in DONE_WORDS:
         if constraints:
-            raise PlanParseError(f"'Done' takes no constraints: {source!r}")
+            raise PlanParseError(f"'Done' takes no constraints: {shown(source)}")
         return PlanLine(index, None, tuple(feedback))
     skill, args = parse_action(action, actions)
     return PlanLine(index, Step(skill, args, tuple(constraints)), tuple(feedback))
@@ -219,7 +319,7 @@ def _add_field(
     if label.lower() in ("constraint", "constraints"):
         texts = [t for t in content.split(",")]
         if any(not t.strip() for t in texts):
-            raise PlanParseError(f"empty constraint in {source!r}; {_expected(actions)}")
+            raise PlanParseError(f"empty constraint in {shown(source)}; {_expected(actions)}")
         constraints.extend(Constraint(t) for t in texts)
         return
     for known in FEEDBACK_SOURCES:
@@ -227,7 +327,9 @@ def _add_field(
             feedback.append(Feedback(content, known))
             return
     accepted = ("Constraint", *FEEDBACK_SOURCES)
-    raise PlanParseError(f"unknown field label {label!r} in {source!r}; accepted labels: {accepted}")
+    raise PlanParseError(
+        f"unknown field label {shown(label)} in {shown(source)}; accepted labels: {accepted}"
+    )
 
 
 def parse_plan(text: str, actions: Sequence[ActionTemplate] = STANDARD_ACTIONS) -> list[PlanLine]:
@@ -252,9 +354,22 @@ def parse_plan(text: str, actions: Sequence[ActionTemplate] = STANDARD_ACTIONS) 
 
 
 def render_action(step: Step, actions: Sequence[ActionTemplate] = STANDARD_ACTIONS) -> str:
+    """The step's action phrase; refused when it would not read back as the same step (an
+    argument holding the words between a template's slots, such as " on the ")."""
     for template in actions:
         if template.skill == step.skill:
-            return template.render(step.args)
+            phrase = template.render(step.args)
+            try:
+                read_back: tuple[str, tuple[str, ...]] | None = parse_action(phrase, actions)
+            except PlanParseError:
+                read_back = None
+            if read_back != (step.skill, step.args) or " ".join(phrase.lower().split()) in DONE_WORDS:
+                raise PlanParseError(
+                    f"step {step.skill}{step.args} would be written {shown(phrase)}, which reads back "
+                    f"as {read_back}; an argument must not contain the words of an action template "
+                    f"(such as ' on the '): accepted forms: {', '.join(a.pattern for a in actions)}"
+                )
+            return phrase
     known = ", ".join(sorted({a.skill for a in actions}))
     raise PlanParseError(f"no action template for skill {step.skill!r}; known skills: {known}")
 
@@ -285,3 +400,18 @@ def render_plan(
     steps: Iterable[Step], start: int = 1, actions: Sequence[ActionTemplate] = STANDARD_ACTIONS
 ) -> str:
     return "\n".join(render_step(step, i, actions) for i, step in enumerate(steps, start=start))
+
+
+def unconstrained_steps(plan_text: str) -> list[str]:
+    """The steps of a rendered plan that carry no constraint, as "(n) <action>": nothing watches
+    them while they run (the timeline and the record say so)."""
+    found = []
+    for raw in plan_text.splitlines():
+        line = raw.strip()
+        if not line.startswith("(") or "[Constraint:" in line:
+            continue
+        label = line.split(", [", 1)[0].rstrip(",.").strip()
+        action = " ".join(label.split(")", 1)[-1].lower().split())
+        if action and action not in DONE_WORDS:
+            found.append(label)
+    return found

@@ -47,29 +47,52 @@ def rollout(
     history: Sequence[ExecutedStep],
     feedback: Sequence[Feedback],
     max_steps: int,
+    stage: str | None = None,
 ) -> list[Step]:
     """The rest of the plan: ask for next steps, assuming each planned one succeeds, until done.
 
-    Raises ``PlannerError`` when the planner does not say done within ``max_steps``.
+    ``stage`` says what the plan is for in messages ("the first plan", "a replan"; by default
+    the first plan when there is no history and no feedback, else a replan). Whatever the
+    planner raises becomes a ``PlannerError`` naming the planner and the stage: its own
+    ``PlannerError``, a ``PlanParseError``, any other exception, and ``SystemExit`` (a plug-in
+    must not end the process). ``KeyboardInterrupt`` is not caught: the user stops the run,
+    and the runner records the episode as interrupted. Raises ``PlannerError`` too when the
+    planner returns something other than a step or ``None``, or does not say done within
+    ``max_steps``.
     """
+    if stage is None:
+        stage = "a replan" if history or feedback else "the first plan"
+    name = planner_name(planner)
     planned: list[ExecutedStep] = list(history)
     steps: list[Step] = []
     for _ in range(max_steps):
+        where = f"planner {name} failed at {stage} (step {len(planned) + 1})"
         try:
             step = planner.next_step(task, tuple(planned), tuple(feedback))
-        except PlannerError:
-            raise
         except PlanParseError as error:
-            raise PlannerError(
-                f"planner {type(planner).__name__} proposed an unparseable step: {error}"
-            ) from error
+            raise PlannerError(f"{where}: it proposed an unparseable step: {error}") from error
+        except PlannerError as error:
+            raise PlannerError(f"{where}: {error}") from error
+        except SystemExit as error:
+            raise PlannerError(f"{where}: it called sys.exit({error.code!r})") from error
+        except Exception as error:  # a plug-in's bug or a library's error, as a clear outcome
+            raise PlannerError(f"{where}: {type(error).__name__}: {error}") from error
         if step is None:
             return steps
         if not isinstance(step, Step):
-            raise PlannerError(f"planner {type(planner).__name__} returned {step!r}; expected a Step or None")
+            raise PlannerError(f"{where}: it returned {_short(repr(step))}; expected a Step or None")
         steps.append(step)
         planned.append(ExecutedStep(step, "planned"))
-    raise PlannerError(f"planner {type(planner).__name__} did not finish the plan within {max_steps} steps")
+    raise PlannerError(f"planner {name} did not finish {stage} within {max_steps} steps")
+
+
+def planner_name(planner: object) -> str:
+    """How messages name a planner: its class."""
+    return type(planner).__name__
+
+
+def _short(text: str, limit: int = 200) -> str:
+    return text if len(text) <= limit else text[:limit] + "..."
 
 
 class ScriptedPlanner:

@@ -7,6 +7,8 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
+from doremi_bt.plan import unconstrained_steps
+
 
 @dataclass
 class EpisodeRecord:
@@ -29,6 +31,8 @@ class EpisodeRecord:
     failure_reason: str | None = None
     steps: list[str] = field(default_factory=list)
     disturbances: list[dict[str, Any]] = field(default_factory=list)
+    # Steps planned without a constraint ("(1) Pick the red block"): nothing watched them.
+    unconstrained_steps: list[str] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -44,6 +48,10 @@ class RecordBuilder:
 
     def observe(self, event: dict[str, Any]) -> None:
         record, kind = self.record, event["kind"]
+        if kind in ("plan", "replan"):
+            for label in unconstrained_steps(str(event.get("plan", ""))):
+                if label not in record.unconstrained_steps:
+                    record.unconstrained_steps.append(label)
         if kind == "detector_query" and event.get("source") == "detector":
             record.detector_queries += 1
         elif kind == "violation":

@@ -1,7 +1,11 @@
 """Name registries, the Gymnasium way: ``STRATEGIES.register("doremi", "trees.doremi:DoReMi")``
 stores an entry point that is imported only when first used. Registries also read the
 ``doremi_bt.<kind>`` entry-point group of installed packages, so a user's own package adds
-strategies, tasks, detectors or planners without touching this repository."""
+strategies, tasks, detectors or planners without touching this repository.
+
+Skills join existing tasks the same way: the ``doremi_bt.skills`` group maps a task name to a
+``SkillRegistry`` (or a leaf class, or a list of them) that the task's ``skills`` merge (see
+``installed_skills``; ``SKILLS.register("stack", PUSH_SKILLS)`` does it in-process)."""
 
 from __future__ import annotations
 
@@ -79,3 +83,33 @@ DETECTORS: Registry[Any] = Registry("detectors", "detector")
 PLANNERS: Registry[Any] = Registry("planners", "planner")
 BENCHMARKS: Registry[Any] = Registry("benchmarks", "benchmark")
 SCENE_SETS: Registry[Any] = Registry("scene_sets", "scene-set generator")
+
+
+class SkillSets:
+    """Skills added to tasks by name: the ``doremi_bt.skills`` entry-point group (entry name = a
+    task name such as ``stack``, value = ``"package.module:REGISTRY"``) plus in-process
+    ``register(task, skills)`` calls. Several packages may add to one task."""
+
+    group = "doremi_bt.skills"
+
+    def __init__(self) -> None:
+        self._added: dict[str, list[Any]] = {}
+
+    def register(self, task: str, skills: Any) -> None:
+        """Add ``skills`` (a SkillRegistry, a leaf class or a list of them) to task ``task``."""
+        self._added.setdefault(task, []).append(skills)
+
+    def unregister(self, task: str) -> None:
+        """Forget the in-process additions to ``task`` (installed entry points stay)."""
+        self._added.pop(task, None)
+
+    def for_task(self, task: str) -> list[Any]:
+        """Everything added to ``task``: installed entry points first (by name), then ``register``."""
+        installed = sorted(entry_points(group=self.group, name=task), key=lambda point: point.value)
+        return [load_entry_point(point.value) for point in installed] + list(self._added.get(task, ()))
+
+    def __repr__(self) -> str:
+        return f"SkillSets({self.group!r})"
+
+
+SKILLS = SkillSets()

@@ -150,14 +150,16 @@ class ReplanAfterStep(ContextNode):
 
     def update(self) -> Status:
         context = self.run_context()
-        constraints = expected_after(self.constraints, self.skill)
-        verdicts = context.ask(constraints, self.source, self.name)
-        checked = [(c, v.satisfied) for c, v in zip(constraints, verdicts, strict=True)]
+        # Success is judged on what should hold after the step; the feedback states every
+        # constraint, those the skill ended on purpose too (a place: whether the hold is gone).
+        expected = expected_after(self.constraints, self.skill)
+        verdicts = context.ask(self.constraints, self.source, self.name)
+        checked = [(c, v.satisfied) for c, v in zip(self.constraints, verdicts, strict=True)]
         feedback = [f for f in (success_check_feedback(checked),) if f is not None]
         scene = describe_scene(context, self.source)
         if scene is not None:
             feedback.append(scene)
-        failed = any(not held for _, held in checked)
+        failed = any(not held for c, held in checked if c in expected)
         reason = "step end: success check failed" if failed else "step end"
         status = self.replan(feedback, reason, recovery=failed)
         if status == Status.RUNNING:

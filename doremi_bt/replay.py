@@ -26,11 +26,28 @@ def render_snapshot(nodes: list[dict[str, Any]], statuses: str) -> list[str]:
 def replay_lines(
     events: Iterable[dict[str, Any]], ticks: set[int] | None = None, changes_only: bool = False
 ) -> list[str]:
-    """Text for each tick (or only ``ticks``, or only ticks where a status changed)."""
+    """Text for each tick (or only ``ticks``, or only ticks where a status changed). A log that
+    is not an ``events.jsonl`` of 'doremi-bt run' (a record lacking a field, a wrong type) is a
+    ``DoremiError`` naming the record, never a ``KeyError``."""
+    at = [0]  # the record being read, for the error message
+    try:
+        return _replay(events, ticks, changes_only, at)
+    except (KeyError, TypeError, AttributeError, ValueError, IndexError) as error:
+        what = f"field {error}" if isinstance(error, KeyError) else f"value ({error})"
+        raise DoremiError(
+            f"log is not an events.jsonl from 'doremi-bt run': record {at[0]} lacks a usable {what}; "
+            f"accepted: the event log 'doremi-bt run' writes as DUMP_DIR/events.jsonl"
+        ) from None
+
+
+def _replay(
+    events: Iterable[dict[str, Any]], ticks: set[int] | None, changes_only: bool, at: list[int]
+) -> list[str]:
     nodes: list[dict[str, Any]] | None = None
     previous = ""
     lines: list[str] = []
-    for event in events:
+    for number, event in enumerate(events, start=1):
+        at[0] = number
         if event["kind"] == "tree":
             if event["reason"].startswith("before-") and (ticks is None or event["tick"] in ticks):
                 lines.append(f"tick {event['tick']} at {event['t_s']:.2f} s, before {event['reason'][7:]}:")

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import inspect
 import json
+import math
+import traceback
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -17,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from doremi_bt import defaults
-from doremi_bt.detector import ConfusionRates, Detector, NoisyDetector
+from doremi_bt.detector import ConfusionRates, Detector, NoisyDetector, TimedDetector
 from doremi_bt.dumps import write_tree_dumps
 from doremi_bt.episode import Episode, EpisodeLimits, EpisodeRecord
 from doremi_bt.errors import ConfigError, DoremiError
@@ -86,6 +88,22 @@ def make_detector(spec: str, task: Task, world: World, rng: np.random.Generator)
     return detector
 
 
+def make_timed_detector(argument: str, task: Any, world: Any, rng: Any) -> TimedDetector:
+    """The ``timed`` detector: ``"S:SPEC"``, the detector ``SPEC`` with a budget of S s per call,
+    e.g. ``--detector timed:2:vlm``."""
+    seconds, sep, inner_spec = argument.partition(":")
+    try:
+        timeout_s = float(seconds)
+    except ValueError:
+        timeout_s = math.nan
+    if not sep or not inner_spec.strip() or not (math.isfinite(timeout_s) and timeout_s > 0):
+        raise ConfigError(
+            f"detector 'timed:{argument}' must look like 'timed:SECONDS:DETECTOR' with SECONDS > 0, "
+            f"e.g. 'timed:2:oracle'"
+        )
+    return TimedDetector(make_detector(inner_spec, task, world, rng), timeout_s)
+
+
 def make_planner(
     spec: str, task: Task, model: str | None = None, rng: np.random.Generator | None = None
 ) -> Planner:
@@ -152,7 +170,14 @@ def build_episode(spec: RunSpec, events: EventLog | None = None) -> tuple[Episod
 
 
 def run(spec: RunSpec) -> EpisodeRecord:
-    """Run one episode. Errors in setting it up raise; errors during it end it with a reason."""
+    """Run one episode. Errors in setting it up raise; errors during it end it with a reason.
+
+    Whatever ends the episode, ``record.json`` and ``events.jsonl`` hold it to the end, with an
+    ``episode_end`` event and a failure reason: the project's errors (a planner's, a
+    detector's, a world's) end the episode and the record is returned; ``KeyboardInterrupt``
+    ends it as "interrupted" and anything else as "crashed" (with an ``error`` event carrying
+    the traceback), and then goes on up, so a Ctrl-C still stops the run and a bug is not hidden.
+    """
     out = Path(spec.dump_dir) if spec.dump_dir is not None else None
     episode, _ = build_episode(spec)
     # Opened only once the setup succeeded: a bad spec must not empty an earlier run's log.
@@ -171,8 +196,27 @@ def run(spec: RunSpec) -> EpisodeRecord:
         if dumper is not None:
             dumper(tree, "end")
         return record
+    except BaseException as error:
+        _record_abnormal_end(episode, error)
+        raise
     finally:
         episode.world.close()
         events.close()
         if out is not None:
             (out / "record.json").write_text(json.dumps(episode.finalise().to_dict(), indent=2) + "\n")
+
+
+def _record_abnormal_end(episode: Episode, error: BaseException) -> None:
+    """End an episode that an exception cut short, saying why, unless it had already ended."""
+    if episode.finished:
+        return
+    try:
+        if isinstance(error, KeyboardInterrupt):
+            reason = f"interrupted (KeyboardInterrupt) at {episode.now_s:.2f} s"
+        else:
+            reason = f"crashed: {type(error).__name__}: {error}"
+            episode.emit("error", message=reason, traceback=traceback.format_exc())
+        episode.fail(reason)
+    except Exception as late:  # the log itself failed: keep the first error, which goes on up
+        episode.failure_reason = episode.failure_reason or f"{type(error).__name__}: {error} ({late!r})"
+        episode.finished = True

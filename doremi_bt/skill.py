@@ -58,7 +58,10 @@ class SkillLeaf(py_trees.behaviour.Behaviour):  # type: ignore[misc]
 
     def initialise(self) -> None:
         if self.world is None:
-            raise WorldError(f"skill {self.name!r} was ticked before setup(world=...)")
+            raise WorldError(
+                f"skill {self.name!r} was ticked before setup(world=...); if {type(self).__name__} "
+                "overrides setup(), it must call super().setup(**kwargs)"
+            )
         self._engaged = True
         self.started_s = self.clock.now_s if self.clock is not None else None
         if self.context is not None:
@@ -173,6 +176,22 @@ class SkillRegistry:
     def names(self) -> list[str]:
         return sorted(self._leaves)
 
+    def merged(self, *added: Any, name: str | None = None) -> SkillRegistry:
+        """A new registry: these skills, then ``added`` ones (registries, leaf classes or lists of
+        them); an added skill of the same name replaces the earlier one."""
+        leaves: list[type[SkillLeaf]] = list(self)
+        for item in added:
+            if isinstance(item, SkillRegistry):
+                leaves += list(item)
+            elif isinstance(item, type):
+                leaves.append(item)
+            elif isinstance(item, (list, tuple)):
+                leaves += list(item)
+            else:
+                raise DoremiError(f"cannot add {item!r} to {self.name}: give a SkillRegistry or leaf classes")
+        extra = [item.name if isinstance(item, SkillRegistry) else "" for item in added]
+        return SkillRegistry(leaves, name=name or " + ".join([self.name, *(e for e in extra if e)]))
+
     def actions(self) -> tuple[ActionTemplate, ...]:
         """The action phrases the plan parser accepts for these skills."""
         return tuple(ActionTemplate(leaf.skill, leaf.template) for leaf in self._leaves.values())
@@ -191,90 +210,11 @@ class SkillConformanceError(DoremiError):
     """A skill leaf that breaks the authoring contract; the message lists every broken rule."""
 
 
-VALID_STATUSES = (Status.RUNNING, Status.SUCCESS, Status.FAILURE)
-
-
-def check_skill(
-    leaf_cls: type[SkillLeaf],
-    *,
-    args: Sequence[str] | None = None,
-    world: Any = None,
-    clock: Any = None,
-    max_ticks: int = 50,
-    step_world: Any = None,
-) -> list[str]:
-    """Check a skill leaf class against the authoring contract; return the checks that passed.
-
-    Without a world it checks what needs none: the constructor, renderings and a double
-    ``terminate(INVALID)``. With ``world`` (and ``step_world(world)`` to advance it one control
-    period, if it needs stepping) it also ticks the leaf and checks every status it returns, that
-    ``halt`` runs exactly once however often it is terminated, and that it survives a restart.
-    """
-    problems: list[str] = []
-    passed: list[str] = []
-    slots = template_slots(leaf_cls.template)
-    sample = tuple(args) if args is not None else tuple(f"sample {s}" for s in slots)
-
-    def check(label: str, ok: bool, detail: str = "") -> None:
-        (passed if ok else problems).append(label + ("" if ok or not detail else f": {detail}"))
-
-    check("declares skill and template", bool(leaf_cls.skill and leaf_cls.template))
-    try:
-        leaf = leaf_cls(*sample)
-    except Exception as error:  # the contract under test: the constructor must not need a world
-        raise SkillConformanceError(
-            f"{leaf_cls.__name__}({sample}) failed without a world: {error!r}"
-        ) from error
-    check("constructs without a world", True)
-    text = py_trees.display.unicode_tree(leaf)
-    dot = py_trees.display.dot_tree(leaf).to_string()
-    check("renders in text and dot", leaf.name in text and leaf.name in dot, f"name {leaf.name!r} missing")
-    try:
-        leaf.stop(Status.INVALID)
-        leaf.stop(Status.INVALID)
-        check("survives terminate(INVALID) twice before setup", True)
-    except Exception as error:
-        check("survives terminate(INVALID) twice before setup", False, repr(error))
-
-    if world is not None:
-        _check_ticking(leaf_cls, sample, world, clock, max_ticks, step_world, check)
-    if problems:
-        raise SkillConformanceError(f"{leaf_cls.__name__} breaks the skill contract: " + "; ".join(problems))
-    return passed
-
-
-def _check_ticking(
-    leaf_cls: type[SkillLeaf],
-    sample: tuple[str, ...],
-    world: Any,
-    clock: Any,
-    max_ticks: int,
-    step_world: Any,
-    check: Any,
-) -> None:
-    leaf = leaf_cls(*sample)
-    halts: list[Status] = []
-    original_halt = leaf.halt
-
-    def counting_halt(new_status: Status) -> None:
-        halts.append(new_status)
-        original_halt(new_status)
-
-    leaf.halt = counting_halt  # type: ignore[method-assign]
-    leaf.setup(world=world, clock=clock)
-    statuses = []
-    for _ in range(max_ticks):
-        leaf.tick_once()
-        statuses.append(leaf.status)
-        if leaf.status != Status.RUNNING:
-            break
-        if step_world is not None:
-            step_world(world)
-    bad = [s for s in statuses if s not in VALID_STATUSES]
-    check("returns only RUNNING, SUCCESS or FAILURE", not bad, f"returned {bad}")
-    leaf.stop(Status.INVALID)
-    leaf.stop(Status.INVALID)
-    check("halts exactly once per activation", len(halts) == 1, f"halt ran {len(halts)} time(s)")
-    leaf.tick_once()
-    check("restarts after being stopped", leaf.status in VALID_STATUSES, f"returned {leaf.status}")
-    leaf.stop(Status.INVALID)
+__all__ = [
+    "OUTCOMES",
+    "SkillConformanceError",
+    "SkillLeaf",
+    "SkillRegistry",
+    "expected_after",
+    "template_slots",
+]

@@ -6,6 +6,7 @@ this module holds the base class and the building blocks they share.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any, ClassVar
 
@@ -66,8 +67,16 @@ class Strategy:
     def __init__(
         self, skills: SkillRegistry, detector_period_s: float = DETECTOR_PERIOD_S, **options: Any
     ) -> None:
-        if not detector_period_s > 0:
-            raise ConfigError(f"detector_period_s must be > 0 s, got {detector_period_s!r}")
+        if (
+            isinstance(detector_period_s, bool)
+            or not isinstance(detector_period_s, (int, float))
+            or not (math.isfinite(detector_period_s) and detector_period_s > 0)
+        ):
+            # inf would never ask the detector: every check silently gone.
+            raise ConfigError(
+                f"detector_period_s must be > 0 s, got {detector_period_s!r}; accepted: a finite number "
+                f"of seconds > 0, e.g. 0.2"
+            )
         self.skills = skills
         self.detector_period_s = detector_period_s
         self.configure(**options)

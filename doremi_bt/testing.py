@@ -18,6 +18,7 @@ from py_trees.behaviour import Behaviour
 from py_trees.common import Status
 
 from doremi_bt.clock import TIME_EPSILON_S, ManualClock, SimClock
+from doremi_bt.condition import ConstraintCondition
 from doremi_bt.context import ReplanRefused
 from doremi_bt.detector import Verdict, ask_detector, detector_confirmations
 from doremi_bt.episode import Episode, EpisodeLimits
@@ -26,6 +27,7 @@ from doremi_bt.history import History
 from doremi_bt.plan import Constraint, Feedback
 from doremi_bt.planner import Planner, ScriptedPlanner
 from doremi_bt.registry import STRATEGIES
+from doremi_bt.skill import SkillLeaf, SkillRegistry
 from doremi_bt.symbolic import SYMBOLIC_SKILLS, SymbolicOracle, SymbolicWorld
 from doremi_bt.tree import EpisodeTree, pre_order
 from doremi_bt.world import Observation
@@ -42,9 +44,13 @@ __all__ = [
     "WorldConformanceError",
     "assert_statuses",
     "check_world",
+    "condition",
     "make_symbolic_episode",
     "node",
+    "run_skill",
+    "run_ticks",
     "statuses",
+    "step_node",
     "tick_until",
 ]
 
@@ -207,12 +213,15 @@ def make_symbolic_episode(
     task: str = "Stack blocks in the order of brown, red, and green",
     limits: EpisodeLimits | None = None,
     goal_check: Callable[[Any], bool] | None = None,
+    skills: SkillRegistry | Sequence[type[SkillLeaf]] = (),
     **strategy_options: Any,
 ) -> Episode:
     """An episode on the symbolic world, built and set up, ready to tick. ``plan`` is plan text
-    (run by a ``ScriptedPlanner``) or any planner."""
-    planner = ScriptedPlanner(plan, actions=SYMBOLIC_SKILLS.actions()) if isinstance(plan, str) else plan
-    shape = STRATEGIES.get(strategy)(SYMBOLIC_SKILLS, **strategy_options)
+    (run by a ``ScriptedPlanner``) or any planner; ``skills`` (a registry or leaf classes) join the
+    symbolic pick and place."""
+    registry = SYMBOLIC_SKILLS.merged(skills) if skills else SYMBOLIC_SKILLS
+    planner = ScriptedPlanner(plan, actions=registry.actions()) if isinstance(plan, str) else plan
+    shape = STRATEGIES.get(strategy)(registry, **strategy_options)
     oracle = SymbolicOracle()
     episode = Episode(
         task=task,
@@ -287,7 +296,11 @@ def tick_until(
 ) -> int:
     """Tick (and, for an ``Episode``, step its world) until the root, or ``node_name``, has
     ``status``; return the number of ticks taken. A node that reaches the status on the tick its
-    plan is swapped out counts. Fails with the tree printed after ``max_ticks``."""
+    plan is swapped out counts. Fails with the tree printed after ``max_ticks``.
+
+    An episode's world and clock are stepped after every tick, the last one included (unless the
+    episode ended or ``step_world=False``), so world, clock and tree stay in step: the next
+    ``episode.tick()`` is at a new sim time, as in ``Episode.run``."""
     want = LETTERS[status] if isinstance(status, str) else status
     seen_before_swap: list[Status] = []
 
@@ -309,14 +322,79 @@ def tick_until(
             else:
                 tree.tick()
             target = node(tree, node_name) if node_name is not None else _root(tree)
-            if target.status == want or want in seen_before_swap:
+            reached = target.status == want or want in seen_before_swap
+            if isinstance(tree, Episode) and step_world and not ended:
+                tree.step_world()
+            if reached:
                 return count
             if ended:
                 break
-            if isinstance(tree, Episode) and step_world:
-                tree.step_world()
     finally:
         if episode_tree is not None:
             episode_tree.plan_changed.remove(watch_swap)
     text = py_trees.display.unicode_tree(_root(tree), show_status=True)
     raise AssertionError(f"{node_name or 'root'} did not reach {want.name} within {max_ticks} ticks\n{text}")
+
+
+def run_ticks(episode: Any, count: int) -> int:
+    """Tick and step the world ``count`` times, stopping early if the episode ends; return the
+    ticks done. A bare tree (no episode) is just ticked. This is the plugin's ``ticks`` fixture."""
+    for done in range(1, count + 1):
+        if isinstance(episode, Episode):
+            if episode.tick():
+                return done
+            episode.step_world()
+        elif isinstance(episode, Behaviour):
+            episode.tick_once()
+        else:
+            episode.tick()
+    return count
+
+
+def step_node(tree: Any, step: int) -> Behaviour:
+    """The node of plan step ``step`` (its label starts "(step) "): a DoReMi step's Parallel, or
+    the skill leaf of a step without constraints. The current plan's, so after a replan the new one."""
+    prefix = f"({step}) "
+    for _, behaviour in pre_order(_root(tree)):
+        if behaviour.name.startswith(prefix) or getattr(behaviour, "step_label", "").startswith(prefix):
+            return behaviour
+    labels = sorted({b.name for _, b in pre_order(_root(tree)) if b.name.startswith("(")})
+    raise AssertionError(f"no step ({step}) in the tree; its steps are {labels}")
+
+
+def condition(tree: Any, *, step: int, text: str) -> ConstraintCondition:
+    """The condition leaf watching constraint ``text`` (case and a final "?" ignored) in plan step
+    ``step``: ``condition(episode, step=2, text="The robot is holding red block")``."""
+    want = _key(text.rstrip("?"))
+    prefix = f"({step}) "
+    found = [
+        b
+        for _, b in pre_order(_root(tree))
+        if isinstance(b, ConstraintCondition) and b.monitor.step_label.startswith(prefix)
+    ]
+    for leaf in found:
+        if _key(leaf.constraint.text) == want:
+            return leaf
+    known = [leaf.constraint.text for leaf in found]
+    raise AssertionError(f"step ({step}) has no condition {text!r}; its conditions are {known}")
+
+
+def run_skill(
+    leaf: SkillLeaf,
+    world: Any,
+    *,
+    clock: Any = None,
+    context: Any = None,
+    max_ticks: int = 1000,
+) -> int:
+    """Set ``leaf`` up on ``world`` (unless it is already) and tick it, stepping the world after
+    every tick, until it ends; return the ticks taken. A leaf still running after ``max_ticks``
+    fails the test with its last message."""
+    if leaf.world is None:
+        leaf.setup(world=world, clock=clock, context=context)
+    for count in range(1, max_ticks + 1):
+        leaf.tick_once()
+        world.step()
+        if leaf.status != Status.RUNNING:
+            return count
+    raise AssertionError(f"{leaf.name} still running after {max_ticks} ticks: {leaf.feedback_message}")

@@ -29,7 +29,16 @@ from robots.arm_world import (
 )
 from robots.ik import Pose
 
-__all__ = ["MOTION_STATUSES", "Motion", "PickMotion", "PlaceMotion", "reach_problem"]
+__all__ = [
+    "MOTION_STATUSES",
+    "TABLE",
+    "JointPath",
+    "Motion",
+    "PickMotion",
+    "PlaceMotion",
+    "free_table_spot",
+    "reach_problem",
+]
 
 MOTION_STATUSES: tuple[str, ...] = ("running", "succeeded", "failed")
 TABLE = "table"  # a place receptacle: the free table spot farthest from the other objects
@@ -69,8 +78,9 @@ def reach_problem(world: ArmWorld, name: str) -> str:
 
 
 @dataclass(frozen=True)
-class _Segment:
-    """Joint-space smoothstep from ``q0`` to ``q1`` starting at sim time ``t0_s``."""
+class JointPath:
+    """Joint-space smoothstep from ``q0`` to ``q1`` [rad] starting at sim time ``t0_s`` [s]:
+    ``at(t_s)`` is the joint target at any time (clamped to the ends)."""
 
     q0: np.ndarray
     q1: np.ndarray
@@ -85,15 +95,24 @@ class _Segment:
         return self.t0_s + self.duration_s
 
 
+_Segment = JointPath  # the name this had while private
+
+
 class Motion:
-    """Shared machinery: segments, tracking, halting, status."""
+    """Shared machinery: segments, tracking, halting, status.
+
+    A new motion subclasses this and implements ``_step()`` (one control period, called by
+    :meth:`advance` while running) with :meth:`plan_to` (a joint path to a tool position, tool
+    down), :meth:`track` (command the coming period of it), :meth:`path_over`, and
+    ``_succeed(message)`` / ``_fail(message)``; ``robots.arm_motions`` has ready-made ones.
+    """
 
     def __init__(self, world: ArmWorld) -> None:
         self.world = world
         self.phase = "idle"
         self.message = "not started"
         self.status = "running"
-        self._segment: _Segment | None = None
+        self._segment: JointPath | None = None
         self._phase_start_s = 0.0
         self._halted = False
 
@@ -146,8 +165,9 @@ class Motion:
         self.phase = "done"
         self.message = message
 
-    def _plan_to(self, tip_position: np.ndarray, what: str, min_duration_s: float = VERTICAL_MIN_S) -> bool:
-        """Start a segment from the current joint targets to the tool at ``tip_position``."""
+    def plan_to(self, tip_position: np.ndarray, what: str, min_duration_s: float = VERTICAL_MIN_S) -> bool:
+        """Start a joint path from the current joint targets to the tool tip at ``tip_position``
+        [m] pointing down; on no IK solution fail the motion (naming ``what``) and return False."""
         world = self.world
         q_start = world.arm_targets
         result = world.ik.solve(Pose(tip_position, TOOL_DOWN_ROTATION), q_start)
@@ -164,10 +184,19 @@ class Motion:
         # Round up to whole control periods so the segment ends exactly on a step.
         dt = world.config.control_dt_s
         duration = float(np.ceil(duration / dt - 1e-9) * dt)
-        self._segment = _Segment(q_start, result.q, world.time_s, duration)
+        self._segment = JointPath(q_start, result.q, world.time_s, duration)
         return True
 
-    def _track(self) -> bool:
+    def plan_joints(self, q_goal: np.ndarray, min_duration_s: float = VERTICAL_MIN_S) -> None:
+        """Start a joint path from the current joint targets to ``q_goal`` [rad] (speed-limited)."""
+        world = self.world
+        q_start = world.arm_targets
+        dq = float(np.max(np.abs(np.asarray(q_goal) - q_start)))
+        dt = world.config.control_dt_s
+        duration = float(np.ceil(max(min_duration_s, dq / MAX_JOINT_SPEED_RAD_S) / dt - 1e-9) * dt)
+        self._segment = JointPath(q_start, np.asarray(q_goal, dtype=float), world.time_s, duration)
+
+    def track(self) -> bool:
         """Command the arm for the coming period; True once the segment's end is commanded."""
         assert self._segment is not None
         world = self.world
@@ -178,9 +207,15 @@ class Motion:
         world.set_arm_targets(q_next, qd)
         return t_next >= self._segment.end_s() - 1e-9
 
-    def _segment_over(self, extra_s: float = 0.0) -> bool:
+    def path_over(self, extra_s: float = 0.0) -> bool:
+        """True once the sim time is ``extra_s`` past the end of the current joint path."""
         assert self._segment is not None
         return self.world.time_s >= self._segment.end_s() + extra_s - 1e-9
+
+    # The names these had while private (PickMotion and PlaceMotion use them).
+    _plan_to = plan_to
+    _track = track
+    _segment_over = path_over
 
 
 class PickMotion(Motion):

@@ -1,4 +1,10 @@
-"""Arm skills: pick and place leaves that advance the UR5's motions one control period a tick."""
+"""Arm skills: pick and place leaves that advance the UR5's motions one control period a tick.
+
+:class:`ArmSkill` is the base of a new arm skill: ``make_motion()`` returns the motion to run (a
+:class:`robots.motions.Motion`, e.g. a :class:`robots.arm_motions.MotionSequence` of building
+blocks), built in ``start()``; ``update()`` advances it one control period and reports its
+message; ``halt()`` holds the arm where it is; ``sensed_facts()`` states what the suction holds.
+"""
 
 from __future__ import annotations
 
@@ -15,14 +21,24 @@ VISIBLE_CLEARANCE_M = 0.03
 _MOTION_STATUS = {"running": Status.RUNNING, "succeeded": Status.SUCCESS, "failed": Status.FAILURE}
 
 
-class _ArmSkill(SkillLeaf):
+class ArmSkill(SkillLeaf):
+    """An arm skill that runs one motion: override :meth:`make_motion` (or ``start``)."""
+
     motion: Motion | None = None
+    object_args: tuple[int, ...] | None = None  # which arguments name objects (None: all but "table")
 
     def setup(self, **kwargs: Any) -> None:
         super().setup(**kwargs)
-        for name in self.args:  # an unknown object fails when the plan is compiled, not mid-run
-            if name != TABLE:
+        for index, name in enumerate(self.args):  # an unknown object fails when compiled, not mid-run
+            if name != TABLE and (self.object_args is None or index in self.object_args):
                 self.world.check_name(name)
+
+    def make_motion(self) -> Motion:
+        """The motion this activation runs, built from the world as it is now."""
+        raise NotImplementedError(f"{type(self).__name__} must implement make_motion() or start()")
+
+    def start(self) -> None:
+        self.motion = self.make_motion()
 
     def update(self) -> Status:
         assert self.motion is not None
@@ -37,14 +53,17 @@ class _ArmSkill(SkillLeaf):
     def sensed_facts(self) -> frozenset[Fact]:
         # The suction cup knows whether it holds a block, and the arm which one it picked.
         held = self.world.held_object()
-        blocks = [name for name in self.args if name != TABLE and self.world.is_block(name)]
+        blocks = [name for name in self.args if name in self.world.block_names()]
         facts = {Fact("holding", (name,), negated=name != held) for name in blocks}
         if held is not None:
             facts.add(Fact("holding", (held,)))
         return frozenset(facts)
 
 
-class ArmPick(_ArmSkill):
+_ArmSkill = ArmSkill  # the name this had while private
+
+
+class ArmPick(ArmSkill):
     """Approach the block, descend until the suction grabs it, lift."""
 
     skill = "pick"
@@ -65,7 +84,7 @@ class ArmPick(_ArmSkill):
         return self.achieves() if grasped else frozenset()
 
 
-class ArmPlace(_ArmSkill):
+class ArmPlace(ArmSkill):
     """Carry the held block above the receptacle, lower it, release, retreat."""
 
     skill = "place"

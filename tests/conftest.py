@@ -1,16 +1,2 @@
-import pytest
-
-from doremi_bt.episode import Episode
-
-
-def run_ticks(episode: Episode, count: int) -> None:
-    """Tick and step the world ``count`` times (stopping early if the episode ends)."""
-    for _ in range(count):
-        if episode.tick():
-            return
-        episode.step_world()
-
-
-@pytest.fixture
-def ticks():
-    return run_ticks
+"""The suite's fixtures come from doremi_bt's pytest plugin (doremi_bt/pytest_plugin.py, the
+``pytest11`` entry point): ``ticks``, ``symbolic_episode``, ``task_world``, ``run_skill``."""

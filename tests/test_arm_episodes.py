@@ -7,7 +7,7 @@ from py_trees.common import Status
 from doremi_bt.cli import main
 from doremi_bt.detector import Verdict
 from doremi_bt.runner import RunSpec, build_episode, run
-from doremi_bt.skill import check_skill
+from doremi_bt.skill_check import check_skill
 from robots.arm_world import ArmWorld, ArmWorldConfig
 from skills.arm import ARM_SKILLS, VISIBLE_CLEARANCE_M, ArmPick, ArmPlace
 

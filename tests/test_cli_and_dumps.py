@@ -21,12 +21,13 @@ PLAN = """(1) Pick the red block, [Constraint: The robot is holding red block],
 """
 
 
-def test_run_prints_a_timeline_and_one_json_object_last(tmp_path, capsys):
+def test_run_json_prints_only_the_record_on_stdout_and_the_timeline_on_stderr(tmp_path, capsys):
     code = main(
         ["run", "symbolic-stack", "--seed", "0", "--dump-dir", str(tmp_path), "--json", "--no-images"]
     )
-    out = capsys.readouterr().out.strip().splitlines()
-    record = json.loads(out[-1])
+    captured = capsys.readouterr()
+    record = json.loads(captured.out)  # stdout is the JSON and nothing else
+    out = captured.err.strip().splitlines()
     assert code == (0 if record["success"] else 1)
     for key in (
         "task",

@@ -5,7 +5,8 @@ from py_trees.common import Status
 
 from doremi_bt.errors import UnknownNameError, WorldError
 from doremi_bt.plan import Step
-from doremi_bt.skill import SkillConformanceError, SkillLeaf, SkillRegistry, check_skill
+from doremi_bt.skill import SkillConformanceError, SkillLeaf, SkillRegistry
+from doremi_bt.skill_check import check_skill
 from doremi_bt.symbolic import SYMBOLIC_SKILLS, SymbolicWorld
 
 
@@ -100,3 +101,68 @@ def test_registry_names_known_skills_and_checks_arguments():
     with pytest.raises(UnknownNameError, match="takes 1 argument"):
         registry.make(Step("wave", ("Ada", "Bob")))
     assert [a.pattern for a in registry.actions()] == ["Wave at the {person}"]
+
+
+def _symbolic_check(leaf, **kwargs):
+    return check_skill(leaf, args=("red block",), world=SymbolicWorld(), step_world=lambda w: w.step(0.05), **kwargs)
+
+
+class Timed(SkillLeaf):
+    """Uses the clock: check_skill hands it one (the world's time) when given none."""
+
+    skill = "wait"
+    template = "Wait for the {obj}"
+
+    def start(self):
+        self.until_s = self.clock.now_s + 0.2
+
+    def update(self):
+        return Status.SUCCESS if self.clock.now_s >= self.until_s - 1e-9 else Status.RUNNING
+
+
+class Blocking(Timed):
+    def update(self):  # runs the whole wait inside one tick: the world steps under it
+        while super().update() == Status.RUNNING:
+            self.world.step(0.05)
+        return Status.SUCCESS
+
+
+class NoSuper(Timed):
+    def setup(self, **kwargs):
+        self.configured = True
+
+
+class NoSuperInitialise(Timed):
+    def initialise(self):  # skips the base class: never engaged, so halt never runs
+        self.start()
+
+
+def test_check_skill_provides_a_clock_and_lists_every_rule():
+    report = _symbolic_check(Timed)
+    assert "setup hands the leaf a clock" in report
+    assert "update returns within one control period of sim time" in report
+    assert "halts once when its parent aborts it" in report
+    assert "reports each start and end to the context" in report
+    assert str(report).count("\n") == len(report.results) and "BROKEN" not in str(report)
+
+
+def test_check_skill_names_a_blocking_update():
+    with pytest.raises(SkillConformanceError, match="update returns within one control period") as caught:
+        _symbolic_check(Blocking)
+    assert "let 0.200 s of sim time pass inside update()" in str(caught.value)
+
+
+def test_check_skill_names_a_setup_without_super():
+    with pytest.raises(SkillConformanceError, match=r"setup calls super\(\)\.setup\(\*\*kwargs\)"):
+        _symbolic_check(NoSuper)
+    with pytest.raises(WorldError, match=r"must call super\(\)\.setup"):
+        leaf = NoSuper("red block")
+        leaf.setup(world=SymbolicWorld())
+        leaf.tick_once()
+
+
+def test_check_skill_drives_halt_from_outside():
+    with pytest.raises(SkillConformanceError, match="halts exactly once per activation: halt ran 0 time") as caught:
+        _symbolic_check(NoSuperInitialise)
+    assert "halts once when its parent aborts it" in str(caught.value)
+    assert "reports each start and end to the context" in str(caught.value)

@@ -42,6 +42,16 @@ def scripted_times(name: str, value: Times, limit_s: float) -> tuple[float, ...]
     return tuple(sorted(times))
 
 
+def _number(name: str, value: Any, accepted: str) -> float:
+    """``value`` as a float, or a ``ConfigError`` naming what ``name`` accepts."""
+    try:
+        if isinstance(value, bool):
+            raise TypeError
+        return float(value)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name}={value!r} is not a number; accepted: {accepted}") from None
+
+
 class _ArmTask(Task):
     skills = ARM_SKILLS
 
@@ -59,12 +69,12 @@ class _ArmTask(Task):
         # ArmWorldConfig validates the world's values; build one now so bad input fails early.
         self.config = ArmWorldConfig(
             block_colors=colors,
-            drop_prob_per_s=float(drop_prob_per_s),
-            place_noise_cm=float(place_noise_cm),
+            drop_prob_per_s=_number("drop_prob_per_s", drop_prob_per_s, "a probability per second in [0, 1]"),
+            place_noise_cm=_number("place_noise_cm", place_noise_cm, "centimetres in [0, 10]"),
             ik=ik,
             camera_size_px=camera_size_px,
         )
-        if knock_kind not in KNOCK_KINDS:
+        if not isinstance(knock_kind, str) or knock_kind not in KNOCK_KINDS:
             raise ConfigError(f"knock_kind={knock_kind!r} unknown; accepted: {list(KNOCK_KINDS)}")
         self.knock_at_s = scripted_times("knock_at_s", knock_at_s, self.time_limit_s)
         self.knock_kind = knock_kind
@@ -111,8 +121,15 @@ class ArmStack(_ArmTask):
         knock_kind: str = "topple",
         drop_at_s: Times = None,
     ) -> None:
-        if order is None and not (isinstance(blocks, int) and 2 <= blocks <= 4):
+        if order is None and not (
+            isinstance(blocks, int) and not isinstance(blocks, bool) and 2 <= blocks <= 4
+        ):
             raise ConfigError(f"blocks={blocks!r}: a stack takes 2 to 4 blocks")
+        if order is not None and not isinstance(order, str):
+            raise ConfigError(
+                f"order={order!r}: accepted: 2 to 4 colours, bottom first, comma-separated, e.g. "
+                f"'blue,red,green'; colours: {', '.join(BLOCK_COLORS)}"
+            )
         colors = tuple(c.strip() for c in order.split(",")) if order else tuple(BLOCK_COLORS)[:blocks]
         if not 2 <= len(colors) <= 4:
             raise ConfigError(f"a stack takes 2 to 4 blocks, got {len(colors)} ({', '.join(colors)})")

@@ -19,7 +19,7 @@ TOPPLED_STACKS = [
 DROPPED_STACKS = [Setting("stack", f"drop={t:g}", {"drop_at_s": t}) for t in DROP_TIMES_S]
 HEAVY_DROPS = [Setting("pick-place", "p=0.5", {"drop_prob_per_s": 0.5})]
 BOX_DROPS = [
-    Setting("move-box", f"drop={t:g}", {"drop_at_s": t, "drop_prob_per_s": 0.0}) for t in (8.0, 30.0)
+    Setting("move-box", f"drop={t:g}", {"drop_at_s": t, "drop_prob_per_s": 0.0}) for t in (8.0, 20.0)
 ]
 DENSE_OBSTACLES = [Setting("obstacle-avoidance", f"d={d:.1f}", {"density": d}) for d in (0.8, 1.0)]
 

@@ -115,9 +115,17 @@ class ObstacleAvoidance(_HumanoidTask):
     ) -> None:
         super().__init__(camera_size_px, policy)
         self.density = _probability("density", density)
-        if not (isinstance(obstacle_slots, int) and 1 <= obstacle_slots <= 5):
+        if not (
+            isinstance(obstacle_slots, int)
+            and not isinstance(obstacle_slots, bool)
+            and 1 <= obstacle_slots <= 5
+        ):
             raise ConfigError(f"obstacle_slots must be an integer in [1, 5], got {obstacle_slots!r}")
-        if not 30.0 <= course_length_m <= 120.0:
+        if (
+            isinstance(course_length_m, bool)
+            or not isinstance(course_length_m, (int, float))
+            or not (30.0 <= course_length_m <= 120.0)
+        ):
             raise ConfigError(f"course_length_m must be in [30, 120] m, got {course_length_m!r}")
         self.obstacle_slots = obstacle_slots
         self.course_length_m = float(course_length_m)

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import py_trees
 from py_trees.behaviour import Behaviour
 from py_trees.common import ParallelPolicy
 
+from doremi_bt.errors import ConfigError
 from doremi_bt.plan import Step
 from doremi_bt.replan import Replan, ReplanTimer
 from doremi_bt.strategy import Strategy, skill_leaf
@@ -19,8 +21,16 @@ class PeriodicReplan(Strategy):
 
     def configure(self, period_s: float = 3.0, **options: Any) -> None:
         super().configure(**options)
+        if (
+            isinstance(period_s, bool)
+            or not isinstance(period_s, (int, float))
+            or not (math.isfinite(period_s) and period_s > 0)
+        ):
+            raise ConfigError(
+                f"periodic period_s={period_s!r}: the replan period must be a finite number of "
+                f"seconds > 0, e.g. period_s=3"
+            )
         self.period_s = float(period_s)
-        ReplanTimer(self.period_s)  # validates the period
 
     def step_node(self, step: Step, index: int) -> Behaviour:
         return skill_leaf(step, index, self.skills)

@@ -17,7 +17,7 @@ PICK_PLACE_BLOCKS = ("red block", "brown block")
 
 
 def _probability(name: str, value: float) -> float:
-    if not 0.0 <= value <= 1.0:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= value <= 1.0:
         raise ConfigError(f"{name} must be in [0, 1], got {value!r}")
     return float(value)
 
@@ -29,7 +29,7 @@ class SymbolicStack(Task):
     skills = SYMBOLIC_SKILLS
 
     def __init__(self, blocks: int = 3, drop_prob_per_s: float = 0.1, slip_prob: float = 0.2) -> None:
-        if not (isinstance(blocks, int) and 2 <= blocks <= len(COLOURS)):
+        if not (isinstance(blocks, int) and not isinstance(blocks, bool) and 2 <= blocks <= len(COLOURS)):
             raise ConfigError(f"blocks must be an integer in [2, {len(COLOURS)}], got {blocks!r}")
         self.order = tuple(f"{c} block" for c in COLOURS[:blocks])
         self.drop_prob_per_s = _probability("drop_prob_per_s", drop_prob_per_s)

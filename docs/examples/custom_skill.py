@@ -6,7 +6,8 @@ from py_trees.common import Status
 from doremi_bt.episode import Episode
 from doremi_bt.facts import Fact
 from doremi_bt.planner import ScriptedPlanner
-from doremi_bt.skill import SkillLeaf, SkillRegistry, check_skill
+from doremi_bt.skill import SkillLeaf, SkillRegistry
+from doremi_bt.skill_check import check_skill
 from doremi_bt.symbolic import SYMBOLIC_SKILLS, SymbolicWorld
 from doremi_bt.testing import ScriptedDetector, tick_until
 from trees.doremi import DoReMi

@@ -14,8 +14,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from doremi_bt.errors import PlannerError
-from doremi_bt.plan import ActionTemplate, Step
+from doremi_bt.errors import DoremiError, PlannerError
+from doremi_bt.plan import ActionTemplate, Constraint, Step
 
 DONE_PHRASE = "Done"
 # Slots that take a movable object; every other known slot also accepts receptacles.
@@ -78,3 +78,25 @@ def admissible_steps(
             found.append(AdmissibleStep(template.render(args), Step(template.skill, tuple(args))))
     found.append(AdmissibleStep(DONE_PHRASE, None))
     return tuple(found)
+
+
+# When a skill achieves one of several facts over the same names ("on" or "in" its receptacle),
+# its expected fact is the first of these that it declares.
+_PREFERRED = ("holding", "on", "in", "at", "standing", "path_clear")
+
+
+def expected_constraints(step: Step, skills: Any) -> tuple[Constraint, ...]:
+    """The skill's own expected facts as the step's constraints: what its leaf says it achieves
+    (``SkillLeaf.achieves()``; a pick, "The robot is holding red block"), one fact per set of
+    names. A language-model planner may give these to a step whose reply has no constraints, so
+    the step is still monitored (``GroundingConfig(expected_constraints=True)``)."""
+    try:
+        facts = skills.make(step).achieves()
+    except DoremiError as error:
+        raise PlannerError(f"cannot read the expected facts of {step.skill}{step.args}: {error}") from None
+    chosen: dict[tuple[str, ...], Any] = {}
+    rank = {name: number for number, name in enumerate(_PREFERRED)}
+    for fact in sorted(facts, key=lambda f: (rank.get(f.predicate, len(rank)), f.predicate, f.args)):
+        chosen.setdefault(fact.args, fact)
+    sentences = [fact.sentence() for fact in chosen.values()]
+    return tuple(Constraint(text[:1].upper() + text[1:]) for text in sentences)

@@ -7,6 +7,11 @@ against every admissible phrase, accepted above a similarity threshold and a mar
 runner-up (two colours of block read alike, so a bare threshold would confuse them); else the
 caller re-prompts with the list of admissible steps, up to k times, and then fails with the
 reason. Replies are only ever parsed as text.
+
+A reply without a ``[Constraint: ...]`` field gives a step that nothing monitors: the grounding
+says so (``Grounding.constraints_from == "none"``, and the timeline and the record list such
+steps). With ``GroundingConfig(expected_constraints=True)`` and the task's skills, such a step
+gets the skill's own expected facts as its constraints instead (``constraints_from == "skill"``).
 """
 
 from __future__ import annotations
@@ -22,7 +27,7 @@ import numpy as np
 
 from doremi_bt.errors import ConfigError, PlannerError, PlanParseError
 from doremi_bt.plan import DONE_WORDS, ActionTemplate, Step, parse_line
-from doremi_bt.planners.admissible import AdmissibleStep
+from doremi_bt.planners.admissible import AdmissibleStep, expected_constraints
 
 _INDEX = re.compile(r"^\s*\(\d+\)\s*")
 _QUOTES = "`'\" "
@@ -66,6 +71,8 @@ class GroundingConfig:
     min_similarity: float = 0.5  # [cosine]
     min_margin: float = 0.05  # [cosine] best minus runner-up
     max_reprompts: int = 2
+    # A step whose reply states no constraint gets its skill's expected facts (needs the skills).
+    expected_constraints: bool = False
 
     def __post_init__(self) -> None:
         if not -1.0 <= self.min_similarity <= 1.0:
@@ -74,6 +81,10 @@ class GroundingConfig:
             raise ConfigError(f"min_margin must be in [0, 2], got {self.min_margin!r}")
         if not (isinstance(self.max_reprompts, int) and self.max_reprompts >= 0):
             raise ConfigError(f"max_reprompts must be an integer >= 0, got {self.max_reprompts!r}")
+        if not isinstance(self.expected_constraints, bool):
+            raise ConfigError(
+                f"expected_constraints must be True or False, got {self.expected_constraints!r}"
+            )
 
 
 @dataclass(frozen=True)
@@ -86,6 +97,13 @@ class Grounding:
     method: Literal["exact", "similarity"]
     similarity: float | None = None
     runner_up: str | None = None
+    # Where the step's constraints came from: the reply, the skill's expected facts, or nowhere
+    # (an unmonitored step).
+    constraints_from: Literal["reply", "skill", "none"] = "reply"
+
+    @property
+    def unmonitored(self) -> bool:
+        return self.step is not None and not self.step.constraints
 
 
 class GroundingError(PlannerError):
@@ -116,9 +134,15 @@ class Grounder:
         actions: Sequence[ActionTemplate],
         embedder: Embedder | None = None,
         config: GroundingConfig | None = None,
+        skills: Any = None,
     ) -> None:
         if not admissible:
             raise PlannerError("grounding needs at least one admissible step")
+        if config is not None and config.expected_constraints and skills is None:
+            raise ConfigError(
+                "GroundingConfig(expected_constraints=True) needs the task's skills: Grounder(skills=...)"
+            )
+        self.skills = skills
         self.admissible = tuple(admissible)
         self.actions = tuple(actions)
         self.embedder: Embedder = embedder if embedder is not None else MiniLMEmbedder()
@@ -187,8 +211,14 @@ class Grounder:
         except PlanParseError as error:
             raise GroundingError(reply, f"its fields after {chosen.phrase!r} do not parse: {error}") from None
         assert line.step is not None  # the phrase is a template's rendering
-        step = Step(chosen.step.skill, chosen.step.args, line.step.constraints)
-        return Grounding(step, chosen.phrase, reply, method, similarity, runner_up)
+        constraints = line.step.constraints
+        source: Literal["reply", "skill", "none"] = "reply"
+        if not constraints:
+            source = "none"
+            if self.config.expected_constraints:
+                constraints, source = expected_constraints(chosen.step, self.skills), "skill"
+        step = Step(chosen.step.skill, chosen.step.args, constraints)
+        return Grounding(step, chosen.phrase, reply, method, similarity, runner_up, source)
 
     def _nearest(self, action: str) -> tuple[AdmissibleStep, float, str | None, float]:
         if self._phrase_embeddings is None:

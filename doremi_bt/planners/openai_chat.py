@@ -12,8 +12,10 @@ key is read from an environment variable and never logged, written or put in a m
 
 from __future__ import annotations
 
+import json
 import os
 import time
+import urllib.parse
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -29,6 +31,7 @@ DEFAULT_KEY_ENV = "OPENAI_API_KEY"
 # Local servers (Ollama, vLLM, llama.cpp) ignore the key, but the client insists on one.
 NO_KEY = "no-key-set"
 _BODY_CHARS = 200  # how much of an unusable reply an error quotes
+REDACTED = "REDACTED"  # what stands where the key was (plain: a reply must still parse)
 
 
 @dataclass(frozen=True)
@@ -121,13 +124,21 @@ class OpenAIPlanner:
         self.sleep = sleep
         self.calls: list[ChatCall] = []
         self._openai = openai
+        key = os.environ.get(self.config.key_env) or ""
+        self._secrets = _secret_forms(key)
         # Retries are ours (bounded, with our backoff), so the client's own are off.
         self._client = openai.OpenAI(
             base_url=self.base_url,
-            api_key=os.environ.get(self.config.key_env) or NO_KEY,
+            api_key=key or NO_KEY,
             timeout=self.config.timeout_s,
             max_retries=0,
         )
+
+    def redact(self, text: str) -> str:
+        """``text`` with every occurrence of the API key (as is, URL- or JSON-escaped) replaced."""
+        for secret in self._secrets:
+            text = text.replace(secret, REDACTED)
+        return text
 
     # -- the planner protocol ----------------------------------------------------------------------
     def next_step(
@@ -144,7 +155,14 @@ class OpenAIPlanner:
             messages.append({"role": "assistant", "content": reply})
             return reply
 
-        return ground_with_reprompts(ask, self.grounder).step
+        # Nothing that leaves the planner holds the key: replies (hence constraints) and errors
+        # are redacted, and an unexpected exception becomes a redacted PlannerError.
+        try:
+            return ground_with_reprompts(ask, self.grounder).step
+        except PlannerError as error:
+            raise PlannerError(self.redact(str(error))) from None
+        except Exception as error:
+            raise PlannerError(self.redact(f"{type(error).__name__}: {error}")) from None
 
     # -- requests -------------------------------------------------------------------------------
     def complete(self, messages: Sequence[dict[str, str]]) -> str:
@@ -159,7 +177,7 @@ class OpenAIPlanner:
             )
             return _reply_text(completion)
 
-        return self._with_retries(request, "chat completion").reply
+        return self.redact(self._with_retries(request, "chat completion").reply)
 
     def check_server(self) -> list[str]:
         """Reach the server once (``GET /models``) so a wrong URL or model fails before the
@@ -174,10 +192,13 @@ class OpenAIPlanner:
 
         names = [n for n in self._with_retries(request, "model list").reply.splitlines() if n]
         if names and self.model not in names:
+            served = ", ".join(names)
             raise ConfigError(
-                f"server {self.base_url} does not serve model {self.model!r}; it serves: {', '.join(names)}"
+                self.redact(
+                    f"server {self.base_url} does not serve model {self.model!r}; it serves: {served}"
+                )
             )
-        return names
+        return [self.redact(n) for n in names]
 
     def _with_retries(self, request: Callable[[], str], what: str) -> ChatCall:
         started = time.perf_counter()
@@ -188,25 +209,36 @@ class OpenAIPlanner:
             try:
                 reply = self._classified(request)
             except _Transient as failure:
-                reasons.append(failure.reason)
+                reasons.append(self.redact(failure.reason))
                 continue
-            call = ChatCall(reply, attempt + 1, time.perf_counter() - started)
+            except PlannerError as error:
+                raise PlannerError(self.redact(str(error))) from None
+            call = ChatCall(self.redact(reply), attempt + 1, time.perf_counter() - started)
             if what == "chat completion":
                 self.calls.append(call)
             return call
         raise PlannerError(
-            f"{what} from {self.base_url} (model {self.model!r}) failed {len(reasons)} times: "
-            f"{'; '.join(reasons)}; check that the server runs and serves that model"
+            self.redact(
+                f"{what} from {self.base_url} (model {self.model!r}) failed {len(reasons)} times: "
+                f"{'; '.join(reasons)}; check that the server runs and serves that model"
+            )
         )
 
     def _classified(self, request: Callable[[], str]) -> str:
         errors = self._openai
+
+        def _short(text: str) -> str:  # redacted before it is cut, so no part of the key is left
+            return _cut(self.redact(text))
+
+        def _body(error: Any) -> str:
+            return self.redact(_error_body(error))
+
         try:
             return request()
         except errors.APITimeoutError:
             raise _Transient(f"no answer within {self.config.timeout_s:g} s") from None
         except errors.APIConnectionError as error:
-            raise _Transient(f"cannot connect ({_cause(error)})") from None
+            raise _Transient(f"cannot connect ({self.redact(_cause(error))})") from None
         except (errors.InternalServerError, errors.RateLimitError) as error:
             raise _Transient(f"HTTP {error.status_code}: {_short(_body(error))}") from None
         except errors.AuthenticationError:
@@ -223,9 +255,9 @@ class OpenAIPlanner:
         except errors.APIResponseValidationError as error:
             raise _Transient(f"malformed reply: {_short(str(error))}") from None
         except _Malformed as error:
-            raise _Transient(f"malformed reply: {error}") from None
+            raise _Transient(f"malformed reply: {_short(str(error))}") from None
         except ValueError as error:  # the client found no JSON in the body
-            raise _Transient(f"malformed reply, not JSON ({error})") from None
+            raise _Transient(f"malformed reply, not JSON ({_short(str(error))})") from None
 
     def __repr__(self) -> str:
         return f"OpenAIPlanner({self.base_url!r}, model={self.model!r}, prompt={self.prompt.source!r})"
@@ -236,22 +268,31 @@ class _Malformed(Exception):
 
 
 def _reply_text(completion: Any) -> str:
-    """The first choice's message text, or ``_Malformed`` saying what is missing."""
+    """The first choice's message text, or ``_Malformed`` saying what is missing (quoting the
+    whole reply: it is redacted, then cut short, where it is turned into a message)."""
     if isinstance(completion, str | bytes) or completion is None:
-        raise _Malformed(f"expected a chat completion object, got {_short(str(completion))}")
+        raise _Malformed(f"expected a chat completion object, got {completion!s}")
     choices = getattr(completion, "choices", None)
     if not choices:
-        raise _Malformed(f"no 'choices' in {_short(str(completion))}")
+        raise _Malformed(f"no 'choices' in {completion!s}")
     message = getattr(choices[0], "message", None)
     content = getattr(message, "content", None)
     if not isinstance(content, str) or not content.strip():
-        raise _Malformed(f"no text in the first choice's message: {_short(str(choices[0]))}")
+        raise _Malformed(f"no text in the first choice's message: {choices[0]!s}")
     return content
 
 
-def _body(error: Any) -> str:
+def _error_body(error: Any) -> str:
     body = getattr(error, "body", None)
     return str(body if body is not None else getattr(error, "message", error))
+
+
+def _secret_forms(key: str) -> tuple[str, ...]:
+    """The ways a server may echo the key: as is, URL-quoted, JSON-escaped (longest first)."""
+    if not key or key == NO_KEY:
+        return ()
+    forms = {key, urllib.parse.quote(key, safe=""), urllib.parse.quote_plus(key), json.dumps(key)[1:-1]}
+    return tuple(sorted(forms, key=len, reverse=True))
 
 
 def _cause(error: BaseException) -> str:
@@ -259,7 +300,7 @@ def _cause(error: BaseException) -> str:
     return f"{type(cause).__name__}: {cause}" if cause is not None else str(error)
 
 
-def _short(text: str) -> str:
+def _cut(text: str) -> str:
     return text if len(text) <= _BODY_CHARS else text[:_BODY_CHARS] + "..."
 
 

@@ -10,7 +10,7 @@ from py_trees.common import Status
 from doremi_bt.clock import SimClock
 from doremi_bt.errors import ConfigError, DetectorError, UnknownNameError, WorldError
 from doremi_bt.plan import Constraint
-from doremi_bt.skill import check_skill
+from doremi_bt.skill_check import check_skill
 from robots import humanoid_predicates as predicates
 from robots.humanoid_oracle import HumanoidOracle
 from robots.humanoid_world import CONTROL_DT_S, HumanoidWorld, HumanoidWorldConfig, ObjectSpec, PlaceSpec
