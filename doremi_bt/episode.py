@@ -84,6 +84,7 @@ class Episode:
         seed: int | None = None,
         task_name: str | None = None,
         goal_check: Callable[[World], bool] | None = None,
+        goal_shortfall: Callable[[World], Sequence[str]] | None = None,
     ) -> None:
         require_world(world)
         self.task = task
@@ -102,6 +103,7 @@ class Episode:
         self.events = events if events is not None else EventLog()
         self.seed = seed
         self.goal_check = goal_check
+        self.goal_shortfall = goal_shortfall  # what of the goal is missing, for failure reasons
         self.history = History()
         self.recorder = RecordBuilder(task_name or task, strategy.name, seed)
         self.no_progress = NoProgressGuard()
@@ -390,7 +392,7 @@ class Episode:
             self._end_successfully(settled_s=0.0)
             return
         if not self.goal_check(self.world):
-            self.fail("the plan finished but the task's goal check failed")
+            self.fail("the plan finished but the task's goal check failed" + self._shortfall())
             return
         self._plan_done_s = self.clock.now_s
         if self.limits.settle_s <= TIME_EPSILON_S:
@@ -406,10 +408,14 @@ class Episode:
             changes = [d.description for d in self.world.disturbances if d.happened and d.t_s >= since]
             self.fail(
                 f"the goal held when the plan finished at {self._plan_done_s:.2f} s but not {waited:.2f} s "
-                "later, the robot idle" + (f" ({'; '.join(changes)})" if changes else "")
+                "later, the robot idle" + (f" ({'; '.join(changes)})" if changes else "") + self._shortfall()
             )
         elif waited >= self.limits.settle_s - TIME_EPSILON_S:
             self._end_successfully(settled_s=round(waited, 6))
+
+    def _shortfall(self) -> str:
+        missing = list(self.goal_shortfall(self.world)) if self.goal_shortfall is not None else []
+        return f": {', '.join(missing)}" if missing else ""
 
     def _end_successfully(self, settled_s: float) -> None:
         self.finished = True

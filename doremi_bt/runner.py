@@ -165,6 +165,7 @@ def build_episode(spec: RunSpec, events: EventLog | None = None) -> tuple[Episod
         events=events,
         seed=spec.seed,
         goal_check=task.goal_reached,
+        goal_shortfall=task.goal_shortfall,
     )
     return episode, task
 

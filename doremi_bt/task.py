@@ -71,6 +71,11 @@ class Task:
     def goal_reached(self, world: Any) -> bool:
         raise NotImplementedError
 
+    def goal_shortfall(self, world: Any) -> list[str]:
+        """What of the goal does not hold now, in words, for failure reasons ("the green block is
+        not on the red block"); empty when it all holds, or when the task cannot say."""
+        return []
+
     def oracle(self, world: Any) -> Detector:
         """The ground-truth detector of this task's world (exact: it draws nothing)."""
         raise NotImplementedError

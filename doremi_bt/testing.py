@@ -213,6 +213,7 @@ def make_symbolic_episode(
     task: str = "Stack blocks in the order of brown, red, and green",
     limits: EpisodeLimits | None = None,
     goal_check: Callable[[Any], bool] | None = None,
+    goal_shortfall: Callable[[Any], Sequence[str]] | None = None,
     skills: SkillRegistry | Sequence[type[SkillLeaf]] = (),
     **strategy_options: Any,
 ) -> Episode:
@@ -232,6 +233,7 @@ def make_symbolic_episode(
         oracle=oracle,
         limits=limits,
         goal_check=goal_check,
+        goal_shortfall=goal_shortfall,
     )
     episode.build()
     return episode

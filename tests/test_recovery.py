@@ -10,6 +10,7 @@ from doremi_bt.plan import Feedback
 from doremi_bt.rule_planner import RulePlanner
 from doremi_bt.symbolic import SymbolicOracle, SymbolicWorld, stacked_in_order
 from doremi_bt.testing import make_symbolic_episode
+from trees.symbolic_tasks import SymbolicStack
 
 ORDER = ("brown block", "red block", "green block")
 
@@ -104,12 +105,18 @@ def test_success_needs_the_goal_to_hold_while_the_world_settles():
 
     world = SymbolicWorld()
     world.schedule(4.5, "knock", "red block")  # the tower falls half a second after the plan ends
-    falling = make_symbolic_episode(RulePlanner(), world=world, goal_check=_stack_goal).run()
+    task = SymbolicStack(drop_prob_per_s=0.0, slip_prob=0.0)
+    falling = make_symbolic_episode(
+        RulePlanner(), world=world, goal_check=task.goal_reached, goal_shortfall=task.goal_shortfall
+    ).run()
     assert not falling.success
     assert falling.failure_reason.startswith(
         "the goal held when the plan finished at 4.00 s but not 0.50 s later"
     )
     assert "knocked red block, green block over" in falling.failure_reason
+    assert falling.failure_reason.endswith(
+        ": the red block is not on the brown block, the green block is not on the red block"
+    )
 
 
 def test_no_settling_without_a_goal_check_or_with_settle_s_zero():

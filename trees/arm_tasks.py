@@ -10,6 +10,7 @@ import numpy as np
 
 from doremi_bt.detector import Detector
 from doremi_bt.errors import ConfigError
+from doremi_bt.facts import Fact
 from doremi_bt.task import Task
 from robots import predicates
 from robots.arm_world import BLOCK_COLORS, CAMERA_SIZE_PX, ArmWorld, ArmWorldConfig
@@ -143,6 +144,13 @@ class ArmStack(_ArmTask):
         tower = zip(self.order, self.order[1:], strict=False)
         return world.held_object() is None and all(predicates.on(world, top, below) for below, top in tower)
 
+    def goal_shortfall(self, world: Any) -> list[str]:
+        pairs = zip(self.order, self.order[1:], strict=False)
+        missing = [
+            Fact("on", (top, below), True) for below, top in pairs if not predicates.on(world, top, below)
+        ]
+        return _held(world) + [fact.sentence() for fact in missing]
+
 
 class ArmPickPlace(_ArmTask):
     """Put the red block in the fixture."""
@@ -168,3 +176,14 @@ class ArmPickPlace(_ArmTask):
 
     def goal_reached(self, world: Any) -> bool:
         return world.held_object() is None and predicates.in_fixture(world, self.block)
+
+    def goal_shortfall(self, world: Any) -> list[str]:
+        outside = (
+            [] if predicates.in_fixture(world, self.block) else [Fact("in", (self.block, "fixture"), True)]
+        )
+        return _held(world) + [fact.sentence() for fact in outside]
+
+
+def _held(world: ArmWorld) -> list[str]:
+    held = world.held_object()
+    return [Fact("holding", (held,)).sentence()] if held is not None else []

@@ -16,6 +16,7 @@ import numpy as np
 
 from doremi_bt.detector import Detector
 from doremi_bt.errors import ConfigError
+from doremi_bt.facts import Fact
 from doremi_bt.planner import Planner
 from doremi_bt.task import Task
 from robots import humanoid_predicates as predicates
@@ -150,6 +151,15 @@ class ObstacleAvoidance(_HumanoidTask):
     def goal_reached(self, world: Any) -> bool:
         return predicates.at_place(world, "finish line") and not world.collisions() and not world.fallen
 
+    def goal_shortfall(self, world: Any) -> list[str]:
+        said = (
+            []
+            if predicates.at_place(world, "finish line")
+            else [Fact("at", ("finish line",), True).sentence()]
+        )
+        said += [f"the robot collided with the {name}" for name in world.collisions()]
+        return said + (["the robot is not standing"] if world.fallen else [])
+
 
 class MoveBox(_HumanoidTask):
     """Move the box from the sofa to the gray table; the carried box drops with p per second."""
@@ -185,6 +195,9 @@ class MoveBox(_HumanoidTask):
 
     def goal_reached(self, world: Any) -> bool:
         return predicates.on(world, "box", "gray table")
+
+    def goal_shortfall(self, world: Any) -> list[str]:
+        return [] if self.goal_reached(world) else [Fact("on", ("box", "gray table"), True).sentence()]
 
 
 class PrepareFood(_HumanoidTask):
@@ -252,6 +265,10 @@ class PrepareFood(_HumanoidTask):
 
     def goal_reached(self, world: Any) -> bool:
         return all(predicates.on(world, food, "dining table") for food in self.requested)
+
+    def goal_shortfall(self, world: Any) -> list[str]:
+        missing = [f for f in self.requested if not predicates.on(world, f, "dining table")]
+        return [Fact("on", (food, "dining table"), True).sentence() for food in missing]
 
 
 def _listing(foods: tuple[str, ...]) -> str:

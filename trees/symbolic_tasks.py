@@ -8,6 +8,7 @@ import numpy as np
 
 from doremi_bt.detector import Detector
 from doremi_bt.errors import ConfigError
+from doremi_bt.facts import Fact
 from doremi_bt.symbolic import SYMBOLIC_SKILLS, SymbolicOracle, SymbolicWorld, stacked_in_order
 from doremi_bt.task import Task
 
@@ -56,6 +57,13 @@ class SymbolicStack(Task):
     def goal_reached(self, world: Any) -> bool:
         return stacked_in_order(world, self.order)
 
+    def goal_shortfall(self, world: Any) -> list[str]:
+        state = world.observe()
+        pairs = zip(self.order, self.order[1:], strict=False)
+        missing = [Fact("on", (top, below), True) for below, top in pairs if not state.on(top, below)]
+        held = [Fact("holding", (state.held,))] if state.held is not None else []
+        return [fact.sentence() for fact in (*held, *missing)]
+
     def oracle(self, world: Any) -> Detector:
         return SymbolicOracle()
 
@@ -86,6 +94,9 @@ class SymbolicPickPlace(Task):
 
     def goal_reached(self, world: Any) -> bool:
         return bool(world.observe().on("red block", "fixture"))
+
+    def goal_shortfall(self, world: Any) -> list[str]:
+        return [] if self.goal_reached(world) else [Fact("in", ("red block", "fixture"), True).sentence()]
 
     def oracle(self, world: Any) -> Detector:
         return SymbolicOracle()
