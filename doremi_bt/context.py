@@ -18,6 +18,19 @@ from doremi_bt.plan import Constraint, Feedback
 SOURCES = ("detector", "oracle")
 
 
+def query_event(
+    source: str, purpose: str, constraints: Sequence[Constraint], verdicts: Sequence[Verdict]
+) -> dict[str, Any]:
+    """The fields of the ``detector_query`` event a context emits for one detector call."""
+    pairs = list(zip(constraints, verdicts, strict=True))
+    return {
+        "source": source,
+        "step": purpose,
+        "answers": {c.text: str(v) for c, v in pairs},
+        "satisfied": {c.text: v.satisfied for c, v in pairs},
+    }
+
+
 class ReplanRefused(DoremiError):
     """The episode will not replan (its replanning budget is spent); the message says why."""
 

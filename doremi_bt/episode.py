@@ -21,7 +21,7 @@ from py_trees.common import Status
 
 from doremi_bt import defaults
 from doremi_bt.clock import TIME_EPSILON_S, Clock, SimClock
-from doremi_bt.context import SOURCES, ReplanRefused
+from doremi_bt.context import SOURCES, ReplanRefused, query_event
 from doremi_bt.detector import Detector, Verdict, ask_detector, detector_confirmations
 from doremi_bt.errors import ConfigError, DoremiError
 from doremi_bt.events import EventLog
@@ -257,13 +257,7 @@ class Episode:
             return []
         now = self.clock.now_s
         verdicts = ask_detector(detector, self.world.observe(), constraints, purpose, now)
-        self.emit(
-            "detector_query",
-            source=source,
-            step=purpose,
-            answers={c.text: str(v) for c, v in zip(constraints, verdicts, strict=True)},
-            satisfied={c.text: v.satisfied for c, v in zip(constraints, verdicts, strict=True)},
-        )
+        self.emit("detector_query", **query_event(source, purpose, constraints, verdicts))
         return verdicts
 
     def scene_constraints(self) -> Sequence[Constraint]:

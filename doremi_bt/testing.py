@@ -19,7 +19,7 @@ from py_trees.common import Status
 
 from doremi_bt.clock import TIME_EPSILON_S, ManualClock, SimClock
 from doremi_bt.condition import ConstraintCondition
-from doremi_bt.context import ReplanRefused
+from doremi_bt.context import ReplanRefused, query_event
 from doremi_bt.detector import Verdict, ask_detector, detector_confirmations
 from doremi_bt.episode import Episode, EpisodeLimits
 from doremi_bt.errors import ConfigError, DetectorError
@@ -164,13 +164,7 @@ class BareContext:
             return []
         observation = self.world.observe() if self.world is not None else TimeOnly(self.now_s)
         verdicts = ask_detector(detector, observation, constraints, purpose, self.now_s)
-        self.emit(
-            "detector_query",
-            source=source,
-            step=purpose,
-            answers={c.text: str(v) for c, v in zip(constraints, verdicts, strict=True)},
-            satisfied={c.text: v.satisfied for c, v in zip(constraints, verdicts, strict=True)},
-        )
+        self.emit("detector_query", **query_event(source, purpose, constraints, verdicts))
         return verdicts
 
     def confirmations(self, source: str = "detector") -> int:
