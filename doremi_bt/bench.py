@@ -226,7 +226,7 @@ def _check_detector(spec: str) -> None:
         if argument:
             ConfusionRates.parse(argument)
         return
-    DETECTORS.get(name)
+    DETECTORS.get(name, built_in=("oracle",))
 
 
 def _check_planner(spec: str) -> None:
@@ -237,7 +237,7 @@ def _check_planner(spec: str) -> None:
         if not Path(argument).is_file():
             raise ConfigError(f"plan script {argument!r} not found; use --planner script:PATH/TO/PLAN.txt")
         return
-    PLANNERS.get(name)
+    PLANNERS.get(name, built_in=("rule", "script"))
 
 
 def run_job(job: Job) -> dict[str, Any]:

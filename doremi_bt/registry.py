@@ -58,12 +58,14 @@ class Registry(Generic[T]):
         self._discover()
         return sorted(self._specs)
 
-    def get(self, name: str) -> T:
+    def get(self, name: str, built_in: tuple[str, ...] = ()) -> T:
+        """The entry called ``name``; an unknown one is an error listing the known names, those the
+        caller handles itself (``built_in``: "oracle", "rule") first."""
         self._discover()
         if name in self._loaded:
             return self._loaded[name]
         if name not in self._specs:
-            known = ", ".join(self.names()) or "(none registered)"
+            known = ", ".join([*built_in, *self.names()]) or "(none registered)"
             raise UnknownNameError(f"unknown {self.singular} {name!r}; known: {known}")
         spec = self._specs[name]
         value: T = load_entry_point(spec) if isinstance(spec, str) else spec

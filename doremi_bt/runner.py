@@ -83,7 +83,7 @@ def make_detector(spec: str, task: Task, world: World, rng: np.random.Generator)
         oracle = task.oracle(world)
         # "oracle:tpr=0.9,fpr=0.1" or "oracle:prepare_food/before_finetune": a confused oracle.
         return NoisyDetector(oracle, ConfusionRates.parse(argument), rng) if argument else oracle
-    factory = DETECTORS.get(name)
+    factory = DETECTORS.get(name, built_in=("oracle",))
     detector: Detector = factory(argument, task=task, world=world, rng=rng)
     return detector
 
@@ -116,7 +116,7 @@ def make_planner(
         if not path.is_file():
             raise ConfigError(f"plan script {argument!r} not found; use --planner script:PATH/TO/PLAN.txt")
         return ScriptedPlanner(path.read_text(encoding="utf-8"), actions=task.skills.actions())
-    factory = PLANNERS.get(name)
+    factory = PLANNERS.get(name, built_in=("rule", "script"))
     planner: Planner = factory(argument, task=task, model=model, rng=rng)
     return planner
 
