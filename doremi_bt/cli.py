@@ -11,6 +11,7 @@ import argparse
 import contextlib
 import json
 import os
+import re
 import sys
 import time
 import traceback
@@ -20,6 +21,7 @@ from typing import Any, TextIO
 
 from doremi_bt.bench import iter_settings, make_jobs, read_rows, row_key, run_sweep
 from doremi_bt.bench_report import abort_table, markdown_table, write_plots
+from doremi_bt.btcpp import to_btcpp_xml
 from doremi_bt.cli_input import (
     OneLineParser,
     check_planner,
@@ -35,11 +37,13 @@ from doremi_bt.defaults import DETECTOR_PERIOD_S, MAX_REPLANS
 from doremi_bt.dumps import GRAPHVIZ_HINT, graphviz_available, write_tree_dumps
 from doremi_bt.errors import DoremiError
 from doremi_bt.events import read_events
+from doremi_bt.frames import DEFAULT_FRAMES
 from doremi_bt.plan import parse_plan
 from doremi_bt.registry import BENCHMARKS, DETECTORS, PLANNERS, STRATEGIES, TASKS
 from doremi_bt.replay import replay_lines
 from doremi_bt.runner import RunSpec, make_task, run
 from doremi_bt.timeline import format_timeline
+from doremi_bt.viewer import write_viewer
 from doremi_bt.vlm import cli as vlm_cli
 
 EXIT_FAILED_EPISODE = 1
@@ -110,6 +114,15 @@ def _parser() -> argparse.ArgumentParser:
     )
     run_cmd.add_argument("--no-images", action="store_true", help="skip SVG/PNG dumps")
     run_cmd.add_argument(
+        "--frames",
+        type=int,
+        nargs="?",
+        const=DEFAULT_FRAMES,
+        default=0,
+        metavar="N",
+        help=f"keep the detector's camera image at up to N queries (default {DEFAULT_FRAMES}) for 'view'",
+    )
+    run_cmd.add_argument(
         "--json",
         action="store_true",
         help="print only the episode record, as one JSON object, on stdout (the timeline goes to stderr)",
@@ -149,11 +162,20 @@ def _parser() -> argparse.ArgumentParser:
     render.add_argument("--strategy", default="doremi")
     render.add_argument("--task", default="symbolic-stack", help="the task whose skills the plan uses")
     render.add_argument("--no-images", action="store_true")
+    render.add_argument(
+        "--format",
+        choices=("dumps", "btcpp"),
+        default="dumps",
+        help="dumps: text, dot and images; btcpp: BehaviorTree.CPP v4 XML (opens in Groot2)",
+    )
 
     replay = commands.add_parser("replay", help="print the tree as it stood at each logged tick")
     replay.add_argument("log", help="an events.jsonl written by 'doremi-bt run'")
     replay.add_argument("--tick", type=int, action="append", help="only these ticks (repeatable)")
     replay.add_argument("--changes", action="store_true", help="only ticks where a status changed")
+
+    view = commands.add_parser("view", help="write RUN_DIR/view.html: an episode viewer (one file)")
+    view.add_argument("run_dir", help="a --dump-dir of 'doremi-bt run' (frames need 'run --frames')")
 
     bench = commands.add_parser("bench", help="run a benchmark grid: episodes.csv, table.md and plots")
     bench.add_argument("grid", help="a registered benchmark, e.g. arm (see: doremi-bt list)")
@@ -206,6 +228,7 @@ def _run(args: argparse.Namespace) -> int:
         dump_dir=args.dump_dir,
         images=not args.no_images,
         gui=args.gui,
+        frames=args.frames,
     )
     if not args.json:
         record = run(spec)
@@ -273,6 +296,13 @@ def _render(args: argparse.Namespace) -> int:
     steps = [line.step for line in lines if line.step is not None]
     strategy = STRATEGIES.get(args.strategy)(task.skills)
     root = strategy.root(strategy.plan_tree(steps, start_index=lines[0].index or 1))
+    if args.format == "btcpp":
+        xml_path = Path(args.out) / f"{path.stem}.xml"
+        xml_path.parent.mkdir(parents=True, exist_ok=True)
+        tree_id = re.sub(r"\W+", "_", strategy.name) or "Plan"  # BT.CPP IDs: no spaces or brackets
+        xml_path.write_text(to_btcpp_xml(root, tree_id=tree_id), encoding="utf-8")
+        print(f"wrote {xml_path}")
+        return 0
     written = write_tree_dumps(root, args.out, path.stem, images=not args.no_images)
     print((Path(args.out) / f"{path.stem}.txt").read_text(encoding="utf-8"), end="")
     print("wrote " + ", ".join(str(p) for p in written))
@@ -374,6 +404,9 @@ def _dispatch(args: argparse.Namespace) -> int:
         return _replay(args)
     if args.command == "bench":
         return _bench(args)
+    if args.command == "view":
+        print(f"viewer: {write_viewer(args.run_dir)} (open it in a browser; #tick=N opens tick N)")
+        return 0
     if args.command == "detector":
         return vlm_cli.run(args)
     return _list()

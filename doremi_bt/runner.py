@@ -11,19 +11,22 @@ import inspect
 import json
 import math
 import traceback
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import py_trees
+from py_trees.common import Status
 
 from doremi_bt import defaults
 from doremi_bt.detector import ConfusionRates, Detector, NoisyDetector, TimedDetector
-from doremi_bt.dumps import write_tree_dumps
+from doremi_bt.dumps import clear_run_files, write_tree_dumps
 from doremi_bt.episode import Episode, EpisodeLimits, EpisodeRecord
 from doremi_bt.errors import ConfigError, DoremiError
 from doremi_bt.events import EventLog
+from doremi_bt.frames import FrameRecordingLog, require_camera
 from doremi_bt.planner import Planner, ScriptedPlanner
 from doremi_bt.registry import DETECTORS, PLANNERS, STRATEGIES, TASKS
 from doremi_bt.streams import EpisodeStreams
@@ -50,6 +53,7 @@ class RunSpec:
     dump_dir: str | Path | None = None
     images: bool = True
     gui: bool = False
+    frames: int = 0  # detector camera frames to keep in frames.jsonl for the viewer (0: none)
 
     def __post_init__(self) -> None:
         if not (isinstance(self.seed, int) and self.seed >= 0):
@@ -122,16 +126,29 @@ def make_planner(
 
 
 class TreeDumper:
-    """Writes numbered tree dumps at the start, around every replan, and at the end."""
+    """Writes numbered tree dumps at the start, around every replan, and at the end, each titled
+    with its tick and sim time. It watches every tick for the nodes that ran, so a dump can tell a
+    halted node (INVALID after running: an abort, a replan) from one that never ran."""
 
-    def __init__(self, out_dir: Path, images: bool) -> None:
+    def __init__(self, out_dir: Path, images: bool, now_s: Callable[[], float] = lambda: 0.0) -> None:
         self.out_dir = out_dir
         self.images = images
+        self.now_s = now_s
         self.count = 0
         self.written: list[Path] = []
+        self.ran: set[object] = set()
+
+    def watch(self, tree: EpisodeTree) -> None:
+        """Call once the tree is built: from then on it notes the nodes each tick reaches."""
+        tree.tree.add_post_tick_handler(self._note_ran)
+
+    def _note_ran(self, tree: py_trees.trees.BehaviourTree) -> None:
+        self.ran.update(node.id for node in tree.root.iterate() if node.status != Status.INVALID)
 
     def __call__(self, tree: EpisodeTree, reason: str) -> None:
-        self.written += write_tree_dumps(tree.root, self.out_dir, f"{self.count:02d}-{reason}", self.images)
+        caption = f"{reason}: tick {tree.count}, sim time {self.now_s():.2f} s"
+        stem = f"{self.count:02d}-{reason}"
+        self.written += write_tree_dumps(tree.root, self.out_dir, stem, self.images, self.ran, caption)
         self.count += 1
 
 
@@ -182,8 +199,12 @@ def run(spec: RunSpec) -> EpisodeRecord:
     out = Path(spec.dump_dir) if spec.dump_dir is not None else None
     episode, _ = build_episode(spec)
     # Opened only once the setup succeeded: a bad spec must not empty an earlier run's log.
-    events = episode.events = EventLog(out / "events.jsonl" if out is not None else None)
-    dumper = TreeDumper(out, spec.images) if out is not None else None
+    try:
+        events = episode.events = _event_log(spec, out, episode.world)
+    except DoremiError:
+        episode.world.close()
+        raise
+    dumper = TreeDumper(out, spec.images, lambda: episode.now_s) if out is not None else None
     try:
         try:
             tree = episode.build()
@@ -191,6 +212,7 @@ def run(spec: RunSpec) -> EpisodeRecord:
             episode.fail(f"planning failed: {error}")
             return episode.finalise()
         if dumper is not None:
+            dumper.watch(tree)
             dumper(tree, "start")
             tree.plan_changed.append(lambda t, reason: dumper(t, reason))
         record = episode.run()
@@ -205,6 +227,19 @@ def run(spec: RunSpec) -> EpisodeRecord:
         events.close()
         if out is not None:
             (out / "record.json").write_text(json.dumps(episode.finalise().to_dict(), indent=2) + "\n")
+
+
+def _event_log(spec: RunSpec, out: Path | None, world: World) -> EventLog:
+    """The episode's log; in a dump folder, once the earlier run's files there are removed (so
+    none of them passes for this run's)."""
+    if out is None:
+        return EventLog(None)
+    if spec.frames:
+        require_camera(world, spec.frames)
+    clear_run_files(out)
+    if spec.frames:
+        return FrameRecordingLog(out / "events.jsonl", world, spec.frames)
+    return EventLog(out / "events.jsonl")
 
 
 def _record_abnormal_end(episode: Episode, error: BaseException) -> None:

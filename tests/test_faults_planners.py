@@ -222,7 +222,7 @@ def _plan_then_at_replans(failure: Any) -> Callable[[dict[str, Any]], Any]:
     """The scripted plan step by step; ``failure`` once the prompt holds detector feedback."""
 
     def answer(body: dict[str, Any]) -> Any:
-        asked = body["messages"][0]["content"].split(f"Task: {SymbolicStack().instruction}.")[-1]
+        asked = body["messages"][1]["content"].split(f"Task: {SymbolicStack().instruction}.")[-1]
         if "Detector feedback" in asked:
             return failure
         number = int(re.findall(r"\((\d+)\)$", asked)[0])

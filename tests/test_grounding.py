@@ -10,6 +10,7 @@ from doremi_bt.planner import ExecutedStep
 from doremi_bt.planners.admissible import admissible_steps
 from doremi_bt.planners.grounding import Grounder, GroundingConfig, GroundingError, ground_with_reprompts
 from doremi_bt.planners.prompt import BUNDLED_DIR, PromptTemplate, find_prompt_file
+from doremi_bt.runner import make_task
 from trees.arm_tasks import ArmPickPlace, ArmStack
 from trees.symbolic_tasks import SymbolicStack
 
@@ -52,8 +53,9 @@ def test_every_bundled_example_line_is_in_the_plan_format(path):
     template = PromptTemplate.from_file(path)
     examples = [line for line in template.text.splitlines() if line.startswith("(")]
     assert examples, "a prompt needs worked examples"
+    actions = make_task(path.stem, {}).skills.actions()  # a file is named after the task it plans
     for line in examples:
-        parse_line(line, ArmStack.skills.actions())
+        parse_line(line, actions)
 
 
 def test_prompts_are_found_per_task_and_overridable(tmp_path, monkeypatch):
@@ -61,9 +63,9 @@ def test_prompts_are_found_per_task_and_overridable(tmp_path, monkeypatch):
     assert find_prompt_file("symbolic-stack") == BUNDLED_DIR / "stack.txt"
     assert find_prompt_file("symbolic-pick-place") == BUNDLED_DIR / "pick-place.txt"
     with pytest.raises(
-        ConfigError, match=r"no prompt file for task 'move-box'; available: pick-place, stack"
+        ConfigError, match=r"no prompt file for task 'make-coffee'; available: move-box, obstacle-avoidance"
     ):
-        find_prompt_file("move-box")
+        find_prompt_file("make-coffee")
     (tmp_path / "stack.txt").write_text("# mine\nMy words. Task: {task}.\n{history}\n")
     monkeypatch.setenv("DOREMI_PROMPTS", str(tmp_path))
     mine = PromptTemplate.for_task("symbolic-stack")

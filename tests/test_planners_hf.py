@@ -5,6 +5,7 @@ the same ``from_pretrained`` path a real model folder takes."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 
@@ -40,7 +41,7 @@ def one_thread():
 
 def build_tiny_lm(folder, seed: int, init_std: float) -> tuple[GPT2LMHeadModel, PreTrainedTokenizerFast]:
     """A byte-level BPE tokenizer trained on the prompts and a 2-layer GPT-2, saved to ``folder``."""
-    corpus = [p.read_text() for p in BUNDLED_DIR.glob("*.txt")]
+    corpus = [(BUNDLED_DIR / name).read_text() for name in ("stack.txt", "pick-place.txt")]  # the arm's
     corpus += [a.phrase for a in admissible_steps(ArmStack(blocks=4))]
     bpe = Tokenizer(models.BPE())
     bpe.pre_tokenizer = pre_tokenizers.ByteLevel(add_prefix_space=False)
@@ -231,7 +232,8 @@ def test_a_reprompt_carries_a_note_and_asks_again(trained, monkeypatch):
     folder, prompts, task = trained
     monkeypatch.setenv("DOREMI_PROMPTS", str(prompts))
     planner = HFPlanner.from_folder(folder, task, HFPlannerConfig(max_constraint_tokens=3, max_reprompts=1))
-    planner.next_step(task.instruction, (), ())  # the note is out of the tiny model's training: any answer
+    with contextlib.suppress(PlannerError):  # the note is out of the tiny model's training: any answer
+        planner.next_step(task.instruction, (), ())
     assert len(planner.traces) == 2
     assert "was not usable" not in planner.traces[0].prompt and "was not usable" in planner.traces[1].prompt
 

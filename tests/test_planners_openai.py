@@ -170,7 +170,7 @@ def test_a_plan_line_reply_becomes_the_step_and_the_request_is_greedy(key):
     assert step == Step("pick", ("red block",), ("The robot is holding red block",))
     (request,) = server.requests
     assert request["model"] == "tiny" and request["temperature"] == 0
-    prompt = request["messages"][0]["content"]
+    prompt = request["messages"][1]["content"]
     assert prompt.startswith("The robot performs manipulation tasks.")
     assert prompt.endswith(f"Task: {INSTRUCTION}.\n(1)")
     assert server.headers[0]["Authorization"] == f"Bearer {key}"
@@ -189,7 +189,7 @@ def test_history_and_feedback_reach_the_prompt_once(key):
     with ChatServer(["(3) Pick the red block,"]) as server:
         made, _ = planner(server)
         step = made.next_step(INSTRUCTION, history, history[-1].feedback)
-    prompt = server.requests[0]["messages"][0]["content"]
+    prompt = server.requests[0]["messages"][1]["content"]
     assert prompt.endswith(
         "(1) Pick the red block,\n(2) Place the red block on the brown block, "
         "[Detector feedback: the red block is not on the brown block],\n(3)"
@@ -212,9 +212,9 @@ def test_an_ungroundable_reply_is_reprompted_with_the_admissible_steps():
         step = made.next_step(INSTRUCTION, (), ())
     assert step == Step("pick", ("green block",))
     second = server.requests[1]["messages"]
-    assert [m["role"] for m in second] == ["user", "assistant", "user"]
-    assert second[1]["content"] == "dance a jig"
-    assert "Place the red block on the brown block" in second[2]["content"] and "Done" in second[2]["content"]
+    assert [m["role"] for m in second] == ["system", "user", "assistant", "user"]
+    assert second[2]["content"] == "dance a jig"
+    assert "Place the red block on the brown block" in second[3]["content"] and "Done" in second[3]["content"]
 
 
 def test_reprompts_are_bounded_then_the_planner_fails_with_the_reason():
@@ -232,7 +232,7 @@ def test_malformed_constraints_are_reprompted():
         made, _ = planner(server)
         step = made.next_step(INSTRUCTION, (), ())
     assert step is not None and step.constraints[0].text == "The robot is holding red block"
-    assert "unbalanced" in server.requests[1]["messages"][2]["content"]
+    assert "unbalanced" in server.requests[1]["messages"][3]["content"]
 
 
 def test_done_ends_the_plan():
@@ -364,7 +364,7 @@ def test_a_failed_setup_keeps_the_previous_runs_log(tmp_path):
 
 def _scripted_by_step(body: dict[str, Any]) -> str:
     # Answer the plan line the prompt's open "(n)" asks for.
-    number = int(re.findall(r"\((\d+)\)$", body["messages"][0]["content"])[0])
+    number = int(re.findall(r"\((\d+)\)$", body["messages"][1]["content"])[0])
     return f"({number}) {PLAN[number - 1]}"
 
 
@@ -409,3 +409,12 @@ def test_a_server_failing_during_the_episode_ends_it_with_the_reason(tmp_path):
     assert "HTTP 400" in (record.failure_reason or "") and "context too long" in record.failure_reason
     saved = json.loads((out / "record.json").read_text())
     assert saved["failure_reason"] == record.failure_reason
+
+
+def test_a_chat_model_gets_a_system_message_and_the_scene_in_its_prompt():
+    with ChatServer([PLAN[0]]) as server:
+        made, _ = planner(server)
+        made.next_step(INSTRUCTION, (), ())
+    system, user = server.requests[0]["messages"][:2]
+    assert system["role"] == "system" and "exactly one line" in system["content"]
+    assert "Objects in the scene: " in user["content"] and "Place the red block on the brown block" in user["content"]

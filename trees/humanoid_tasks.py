@@ -22,7 +22,7 @@ from doremi_bt.task import Task
 from robots import humanoid_predicates as predicates
 from robots.humanoid_oracle import HumanoidOracle
 from robots.humanoid_world import HumanoidWorld, HumanoidWorldConfig, ObjectSpec, PlaceSpec
-from skills.humanoid import HUMANOID_SKILLS
+from skills.humanoid import DIRECTIONS, HUMANOID_SKILLS
 from trees.humanoid_planner import HumanoidPlanner
 
 FOODS: dict[str, tuple[float, float, float, float]] = {
@@ -36,6 +36,7 @@ FOODS: dict[str, tuple[float, float, float, float]] = {
     "tomato": (0.8, 0.15, 0.15, 1.0),
 }
 STANDS = ("counter", "fridge", "shelf", "cabinet")
+WALK_DISTANCES = ("1 m", "2 m", "3 m", "5 m")  # what "Go forward {distance}" is offered with
 FOOD_HALF_M = (0.07, 0.07, 0.07)
 BOX_HALF_M = (0.15, 0.15, 0.12)
 
@@ -81,6 +82,21 @@ class _HumanoidTask(Task):
     def world_config(self, rng: np.random.Generator) -> HumanoidWorldConfig:
         raise NotImplementedError
 
+    # The names a language-model planner's admissible steps are built from (``slot_values``).
+    places: tuple[str, ...] = ()
+    objects: tuple[str, ...] = ()
+    receptacles: tuple[str, ...] = ()
+
+    @property
+    def slot_values(self) -> dict[str, tuple[str, ...]]:
+        return {
+            "distance": WALK_DISTANCES,
+            "direction": DIRECTIONS,
+            "place": self.places,
+            "obj": self.objects,
+            "receptacle": self.receptacles,
+        }
+
     def make_world(self, rng: np.random.Generator, gui: bool = False) -> HumanoidWorld:
         config = self.world_config(rng)
         if gui:
@@ -104,6 +120,7 @@ class ObstacleAvoidance(_HumanoidTask):
 
     name = "obstacle-avoidance"
     time_limit_s = 60.0
+    places = ("finish line",)
     settle_s = 0.0  # crossing the line is an event: the robot cannot stand still on it
 
     def __init__(
@@ -165,6 +182,9 @@ class MoveBox(_HumanoidTask):
     """Move the box from the sofa to the gray table; the carried box drops with p per second."""
 
     name = "move-box"
+    places = ("sofa", "gray table")
+    objects = ("box",)
+    receptacles = ("sofa", "gray table")
     time_limit_s = 120.0
 
     def __init__(
@@ -205,6 +225,9 @@ class PrepareFood(_HumanoidTask):
     carried foods drop with p per second."""
 
     name = "prepare-food"
+    places = ("dining table", *STANDS)
+    objects = tuple(FOODS)
+    receptacles = ("dining table", *STANDS)
     PER_FOOD_S = 25.0  # [s] of time limit per requested food
 
     def __init__(

@@ -16,6 +16,7 @@ from typing import Any
 
 from doremi_bt.errors import DoremiError, PlannerError
 from doremi_bt.plan import ActionTemplate, Constraint, Step
+from doremi_bt.planners.prompt import scene_text
 
 DONE_PHRASE = "Done"
 # Slots that take a movable object; every other known slot also accepts receptacles.
@@ -47,9 +48,10 @@ def slot_values(task: Any, slots: Sequence[str]) -> dict[str, tuple[str, ...]]:
     receptacles = tuple(getattr(task, "receptacles", None) or ())
     values: dict[str, tuple[str, ...]] = {}
     for slot in slots:
-        if slot in given:
+        if slot in given:  # given empty on purpose: no step of that template (a course has no objects)
             values[slot] = tuple(given[slot])
-        elif slot in OBJECT_SLOTS:
+            continue
+        if slot in OBJECT_SLOTS:
             values[slot] = objects
         elif slot == "receptacle":
             values[slot] = objects + tuple(r for r in receptacles if r not in objects)
@@ -62,6 +64,12 @@ def slot_values(task: Any, slots: Sequence[str]) -> dict[str, tuple[str, ...]]:
                 f"'receptacles' (added for {{receptacle}}) or 'slot_values' (a mapping slot -> names)"
             )
     return values
+
+
+def describe_scene(admissible: Sequence[AdmissibleStep]) -> str:
+    """The prompt's ``{scene}``: the names the admissible steps use, and the steps' phrases."""
+    names = dict.fromkeys(arg for a in admissible if a.step is not None for arg in a.step.args)
+    return scene_text(list(names), [a.phrase for a in admissible])
 
 
 def admissible_steps(

@@ -111,6 +111,8 @@ class HFPlanner:
         self, task: str, history: Sequence[ExecutedStep], feedback: Sequence[Feedback]
     ) -> Step | None:
         def ask(note: str | None) -> str:
+            # No {scene} here: the admissible steps are scored one by one, so listing them in the
+            # prompt would only lengthen a small local model's context.
             text = self.prompt.render(task, history, feedback, self.actions, note)
             choice = self.choose(text)
             return f"({len(history) + 1}) {choice.chosen}" + (

@@ -23,9 +23,9 @@ from typing import Any
 from doremi_bt.errors import ConfigError, PlannerError
 from doremi_bt.plan import ActionTemplate, Feedback, Step
 from doremi_bt.planner import ExecutedStep
-from doremi_bt.planners.admissible import AdmissibleStep, admissible_steps
+from doremi_bt.planners.admissible import AdmissibleStep, admissible_steps, describe_scene
 from doremi_bt.planners.grounding import Embedder, Grounder, GroundingConfig, ground_with_reprompts
-from doremi_bt.planners.prompt import PromptTemplate
+from doremi_bt.planners.prompt import SYSTEM_MESSAGE, PromptTemplate
 
 DEFAULT_KEY_ENV = "OPENAI_API_KEY"
 # Local servers (Ollama, vLLM, llama.cpp) ignore the key, but the client insists on one.
@@ -121,6 +121,7 @@ class OpenAIPlanner:
         self.actions = tuple(actions)
         self.config = config or OpenAIPlannerConfig()
         self.grounder = Grounder(admissible, self.actions, embedder, self.config.grounding)
+        self.scene = describe_scene(admissible)
         self.sleep = sleep
         self.calls: list[ChatCall] = []
         self._openai = openai
@@ -145,7 +146,11 @@ class OpenAIPlanner:
         self, task: str, history: Sequence[ExecutedStep], feedback: Sequence[Feedback]
     ) -> Step | None:
         messages: list[dict[str, str]] = [
-            {"role": "user", "content": self.prompt.render(task, history, feedback, self.actions)}
+            {"role": "system", "content": SYSTEM_MESSAGE},
+            {
+                "role": "user",
+                "content": self.prompt.render(task, history, feedback, self.actions, scene=self.scene),
+            },
         ]
 
         def ask(note: str | None) -> str:

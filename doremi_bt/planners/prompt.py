@@ -1,6 +1,7 @@
 """Few-shot prompts in the paper's format, read from editable text files (one per task).
 
-A prompt file holds the preamble and examples, then ``Task: {task}.`` and ``{history}``. Lines
+A prompt file holds the preamble and examples, then ``Task: {task}.`` and ``{history}``, and may
+hold ``{scene}``: the objects in the scene and the admissible steps (``scene_text``). Lines
 that start with ``#`` are comments. ``{history}`` becomes the numbered steps so far, each with its
 detector feedback, then the open line ``(n)`` that the model completes. Files are looked up in
 ``$DOREMI_PROMPTS`` (a folder of the user's own files) first, then in the bundled ``prompts/``;
@@ -22,7 +23,28 @@ from doremi_bt.planner import ExecutedStep, render_history
 BUNDLED_DIR = Path(__file__).resolve().parent / "prompts"
 PROMPTS_ENV = "DOREMI_PROMPTS"
 PLACEHOLDERS = ("{task}", "{history}")
-_PLACEHOLDER = re.compile("|".join(re.escape(p) for p in PLACEHOLDERS))
+OPTIONAL_PLACEHOLDERS = ("{scene}",)
+_PLACEHOLDER = re.compile("|".join(re.escape(p) for p in (*PLACEHOLDERS, *OPTIONAL_PLACEHOLDERS)))
+MAX_LISTED_STEPS = 60  # a scene with more admissible steps lists these and says how many more
+# For chat models: what the reply must look like, so a model need not guess it from the examples.
+SYSTEM_MESSAGE = (
+    "You plan a robot's next step. Reply with exactly one line in the format of the examples: "
+    "the step's number, an action from the admissible steps, then [Constraint: ...] with the facts "
+    "that must hold while it runs, and a comma; or the number and Done. when the task is complete. "
+    "Write nothing else."
+)
+
+
+def scene_text(objects: Sequence[str], steps: Sequence[str]) -> str:
+    """What ``{scene}`` becomes: the scene's names and the steps the robot can take."""
+    listed = list(steps[:MAX_LISTED_STEPS])
+    more = len(steps) - len(listed)
+    lines = [f"Objects in the scene: {', '.join(objects)}."] if objects else []
+    if listed:
+        lines.append(
+            "Steps the robot can take: " + "; ".join(listed) + (f"; and {more} more." if more else ".")
+        )
+    return "\n".join(lines)
 
 
 def prompt_dirs() -> tuple[Path, ...]:
@@ -61,6 +83,7 @@ class PromptTemplate:
 
     def __post_init__(self) -> None:
         missing = [p for p in PLACEHOLDERS if self.text.count(p) != 1]
+        missing += [p for p in OPTIONAL_PLACEHOLDERS if self.text.count(p) > 1]
         if missing:
             raise ConfigError(
                 f"prompt {self.source} must hold each of {', '.join(PLACEHOLDERS)} exactly once; "
@@ -90,6 +113,7 @@ class PromptTemplate:
         feedback: Sequence[Feedback] = (),
         actions: Sequence[ActionTemplate] = STANDARD_ACTIONS,
         note: str | None = None,
+        scene: str = "",
     ) -> str:
         """The prompt for step ``len(history) + 1``, ending with the open line ``(n)``.
 
@@ -105,6 +129,7 @@ class PromptTemplate:
         if note:
             lines.append(note)
         lines.append(f"({len(history) + 1})")
-        values = {"{task}": task.strip().rstrip("."), "{history}": "\n".join(lines)}
+        values = {"{task}": task.strip().rstrip("."), "{history}": "\n".join(lines), "{scene}": scene}
         # One pass, so a placeholder inside the instruction or history is left as it is.
-        return _PLACEHOLDER.sub(lambda found: values[found.group(0)], self.text)
+        text = _PLACEHOLDER.sub(lambda found: values[found.group(0)], self.text)
+        return re.sub(r"\n{3,}", "\n\n", text)  # an empty {scene} leaves no gap
