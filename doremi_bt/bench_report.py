@@ -216,44 +216,66 @@ def markdown_table(grid: Grid, rows: Sequence[Mapping[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def strategy_colours(grid: Grid) -> dict[str, str]:
+    """One fixed colour per strategy of the grid, the same in every plot."""
+    return {strategy: f"C{index % 10}" for index, strategy in enumerate(grid.strategies)}
+
+
 def write_plots(grid: Grid, rows: Sequence[Mapping[str, Any]], out_dir: str | Path) -> list[Path]:
     """success.png (success vs disturbance per strategy, ours solid and the paper's dashed) and
-    time.png (execution time of the timed strategies); none for a grid without panels."""
+    time.png (execution time of the timed strategies); none for a grid without panels. Only the
+    strategies and panels (tasks) that have rows are drawn, each strategy in its colour of
+    ``strategy_colours`` in both plots, its legend entry giving n, the episodes per point."""
     if not grid.panels:
         return []
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
 
     stats = summarise(rows)
+    colours = strategy_colours(grid)
+    ran = {key[2] for key in stats}
+    panels = [
+        p for p in grid.panels if any((s.task, s.disturbance) == k[:2] for s, _ in p.points for k in stats)
+    ]
     out = Path(out_dir)
     written = []
     for name, strategies, metric in (
-        ("success", grid.strategies, "sr"),
-        ("time", grid.timed_strategies, "time"),
+        ("success", [s for s in grid.strategies if s in ran], "sr"),
+        ("time", [s for s in grid.timed_strategies if s in ran], "time"),
     ):
-        figure, axes = plt.subplots(1, len(grid.panels), figsize=(4.2 * len(grid.panels), 3.6), squeeze=False)
-        for axis, panel in zip(axes[0], grid.panels, strict=True):
-            for index, strategy in enumerate(strategies):
-                colour = f"C{index}"
-                xs, ys, errs, paper_xs, paper_ys = [], [], [], [], []
+        if not strategies or not panels:
+            continue
+        figure, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.8), squeeze=False)
+        for axis, panel in zip(axes[0], panels, strict=True):
+            for strategy in strategies:
+                xs, ys, errs, paper_xs, paper_ys, ns = [], [], [], [], [], []
                 for setting, x in panel.points:
                     summary = stats.get((setting.task, setting.disturbance, strategy))
-                    if summary is not None:
-                        value = summary.success_mean if metric == "sr" else summary.time_mean
-                        spread = summary.success_std if metric == "sr" else summary.time_std
-                        if value is not None:
-                            xs.append(x)
-                            ys.append(value)
-                            errs.append(spread or 0.0)
+                    if summary is None:
+                        continue  # a setting that did not run: no paper point either
+                    value = summary.success_mean if metric == "sr" else summary.time_mean
+                    spread = summary.success_std if metric == "sr" else summary.time_std
+                    ns.append(summary.episodes)
+                    if value is not None:
+                        xs.append(x)
+                        ys.append(value)
+                        errs.append(spread or 0.0)
                     paper = grid.paper_value(setting, strategy, metric)
                     if paper is not None:
                         paper_xs.append(x)
                         paper_ys.append(paper)
-                label = grid.strategy_titles.get(strategy, strategy)
+                if not ns:
+                    continue
+                n = f"n={min(ns)}" if min(ns) == max(ns) else f"n={min(ns)}–{max(ns)}"
+                label = f"{grid.strategy_titles.get(strategy, strategy)} ({n})"
+                colour = colours[strategy]
                 if xs:
                     axis.errorbar(xs, ys, yerr=errs, color=colour, marker="o", capsize=3, label=label)
+                else:
+                    axis.plot([], [], color=colour, marker="o", label=f"{label}: no value")
                 if paper_xs:
                     axis.plot(paper_xs, paper_ys, color=colour, linestyle="--", alpha=0.5)
             axis.set_title(panel.title, fontsize=9)
@@ -262,11 +284,75 @@ def write_plots(grid: Grid, rows: Sequence[Mapping[str, Any]], out_dir: str | Pa
             if metric == "sr":
                 axis.set_ylim(-5, 105)
             axis.grid(alpha=0.3)
-        axes[0][0].legend(fontsize=8)
-        figure.suptitle(f"{grid.title} — ours (solid), paper (dashed)", fontsize=10)
+            handles, _ = axis.get_legend_handles_labels()
+            styles = [
+                Line2D([], [], color="black", marker="o", label="ours"),
+                Line2D([], [], color="black", linestyle="--", alpha=0.5, label="paper"),
+            ]
+            axis.legend(handles=[*handles, *styles], fontsize=7)
+        figure.suptitle(f"{grid.title} — ours (solid), paper (dashed); n: episodes per point", fontsize=10)
         figure.tight_layout()
         path = out / f"{name}.png"
         figure.savefig(path, dpi=110)
         plt.close(figure)
         written.append(path)
     return written
+
+
+def _flag_value(value: Any) -> str:
+    if isinstance(value, list | tuple):
+        return ",".join(str(v) for v in value)
+    return str(value).lower() if isinstance(value, bool) else str(value)
+
+
+def reproduce_command(row: Mapping[str, Any], task_flags: Mapping[str, str] | None = None) -> str:
+    """A ``doremi-bt run …`` command that runs ``row``'s episode again: its task, disturbance
+    options, strategy, detector, planner and ``episode_seed`` (the seed of the job's RunSpec).
+    ``task_flags`` maps the CLI's task flags (``drop_prob``) to task options (``drop_prob_per_s``);
+    an option without a flag is passed as ``--task-option KEY=VALUE``."""
+    import shlex
+
+    from doremi_bt import defaults
+
+    config = json.loads(row.get("config") or "{}")
+    words = ["doremi-bt", "run", str(row["task"]), "--strategy", str(row["strategy"])]
+    words += ["--seed", str(row["episode_seed"])]
+    words += [
+        "--detector",
+        str(row.get("detector") or "oracle"),
+        "--planner",
+        str(row.get("planner") or "rule"),
+    ]
+    if row.get("planner_model"):
+        words += ["--model", str(row["planner_model"])]
+    flag_of = {option: flag for flag, option in (task_flags or {}).items()}
+    for option, value in sorted(config.get("task_options", {}).items()):
+        if option in flag_of:
+            words += ["--" + flag_of[option].replace("_", "-"), _flag_value(value)]
+        else:
+            words += ["--task-option", f"{option}={_flag_value(value)}"]
+    for option, value in sorted(config.get("strategy_options", {}).items()):
+        words += ["--strategy-option", f"{option}={_flag_value(value)}"]
+    if config.get("detector_period_s", defaults.DETECTOR_PERIOD_S) != defaults.DETECTOR_PERIOD_S:
+        words += ["--period", str(config["detector_period_s"])]
+    if config.get("max_replans", defaults.MAX_REPLANS) != defaults.MAX_REPLANS:
+        words += ["--max-replans", str(config["max_replans"])]
+    if config.get("time_limit_s") is not None:
+        words += ["--time-limit", str(config["time_limit_s"])]
+    return " ".join(shlex.quote(word) for word in words)
+
+
+def failure_commands(
+    rows: Sequence[Mapping[str, Any]], task_flags: Mapping[str, str] | None = None
+) -> list[str]:
+    """One line per failed row: its cell (task, disturbance, strategy, seed, episode), why it
+    failed, and the command that reproduces it."""
+    lines = []
+    for row in rows:
+        if _truthy(row.get("success")):
+            continue
+        why = row.get("error") or row.get("failure_reason") or "failed"
+        cell = f"{row['task']} {row['disturbance']} {row['strategy']}"
+        cell += f" seed {row['seed']} episode {row['episode']}"
+        lines.append(f"{cell} ({why}): {reproduce_command(row, task_flags)}")
+    return lines

@@ -19,8 +19,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, TextIO
 
+from doremi_bt.animation import check_record_target, write_animation
 from doremi_bt.bench import iter_settings, make_jobs, read_rows, row_key, run_sweep
-from doremi_bt.bench_report import abort_table, markdown_table, write_plots
+from doremi_bt.bench_report import abort_table, failure_commands, markdown_table, write_plots
 from doremi_bt.btcpp import to_btcpp_xml
 from doremi_bt.cli_input import (
     OneLineParser,
@@ -43,9 +44,11 @@ from doremi_bt.registry import BENCHMARKS, DETECTORS, PLANNERS, STRATEGIES, TASK
 from doremi_bt.replay import replay_lines
 from doremi_bt.runner import RunSpec, make_task, run
 from doremi_bt.timeline import format_timeline
+from doremi_bt.timeline_plot import write_timeline
 from doremi_bt.viewer import write_viewer
 from doremi_bt.vlm import cli as vlm_cli
 
+MAX_FAILURES_SHOWN = 10  # failed rows printed by 'bench' (failures.txt has all)
 EXIT_FAILED_EPISODE = 1
 EXIT_BAD_INPUT = 2
 EXIT_INTERNAL_ERROR = 3  # a bug: one line, and the traceback with DOREMI_BT_TRACEBACK=1
@@ -123,6 +126,11 @@ def _parser() -> argparse.ArgumentParser:
         help=f"keep the detector's camera image at up to N queries (default {DEFAULT_FRAMES}) for 'view'",
     )
     run_cmd.add_argument(
+        "--record",
+        metavar="FILE.gif|FILE.mp4",
+        help="after the run, write the camera frames (implies --frames) as an animation",
+    )
+    run_cmd.add_argument(
         "--json",
         action="store_true",
         help="print only the episode record, as one JSON object, on stdout (the timeline goes to stderr)",
@@ -169,10 +177,13 @@ def _parser() -> argparse.ArgumentParser:
         help="dumps: text, dot and images; btcpp: BehaviorTree.CPP v4 XML (opens in Groot2)",
     )
 
-    replay = commands.add_parser("replay", help="print the tree as it stood at each logged tick")
+    replay = commands.add_parser("replay", help="print the events and the tree's changes from a log")
     replay.add_argument("log", help="an events.jsonl written by 'doremi-bt run'")
     replay.add_argument("--tick", type=int, action="append", help="only these ticks (repeatable)")
-    replay.add_argument("--changes", action="store_true", help="only ticks where a status changed")
+    replay.add_argument(
+        "--changes", action="store_true", help="only what changed, with the events (the default)"
+    )
+    replay.add_argument("--full", action="store_true", help="the whole tree at every tick")
 
     view = commands.add_parser("view", help="write RUN_DIR/view.html: an episode viewer (one file)")
     view.add_argument("run_dir", help="a --dump-dir of 'doremi-bt run' (frames need 'run --frames')")
@@ -209,6 +220,7 @@ def _run(args: argparse.Namespace) -> int:
     positive_seconds("--time-limit", args.time_limit)
     positive_seconds("--detector-timeout", args.detector_timeout)
     check_planner(args.planner, args.model)
+    record_to = check_record_target(args.record) if args.record else None
     out = folder(args.dump_dir, "--dump-dir")
     detector = args.detector
     if args.detector_timeout is not None:
@@ -228,15 +240,17 @@ def _run(args: argparse.Namespace) -> int:
         dump_dir=args.dump_dir,
         images=not args.no_images,
         gui=args.gui,
-        frames=args.frames,
+        frames=args.frames or (DEFAULT_FRAMES if record_to else 0),
     )
     if not args.json:
         record = run(spec)
         _report(record, out, args, sys.stdout)
+        _after_run(out, record_to, sys.stdout)
         return 0 if record.success else EXIT_FAILED_EPISODE
     with stdout_to_stderr():
         record = run(spec)
         _report(record, out, args, sys.stderr)
+        _after_run(out, record_to, sys.stderr)
     keys = (
         "task",
         "strategy",
@@ -251,6 +265,13 @@ def _run(args: argparse.Namespace) -> int:
     full = record.to_dict()
     print(json.dumps({**{k: full[k] for k in keys}, **{k: v for k, v in full.items() if k not in keys}}))
     return 0 if record.success else EXIT_FAILED_EPISODE
+
+
+def _after_run(out: Path, record_to: Path | None, stream: TextIO) -> None:
+    """timeline.png, and the ``--record`` animation, from what the run wrote in ``out``."""
+    print(f"timeline: {write_timeline(out)}", file=stream)
+    if record_to is not None:
+        print(f"recording: {record_to} ({write_animation(out, record_to)} frames)", file=stream)
 
 
 def _report(record: Any, out: Path, args: argparse.Namespace, stream: TextIO) -> None:
@@ -320,7 +341,7 @@ def _replay(args: argparse.Namespace) -> int:
     utf8_file(path, "event log")
     events = read_events(path)
     wanted = set(args.tick) if args.tick else None
-    lines = replay_lines(events, ticks=wanted, changes_only=args.changes)
+    lines = replay_lines(events, ticks=wanted, changes_only=args.changes, full=args.full)
     if wanted is not None:
         logged = {e.get("tick") for e in events if isinstance(e, dict) and e.get("kind") == "tick"}
         missing = sorted(wanted - logged)
@@ -378,7 +399,13 @@ def _bench(args: argparse.Namespace) -> int:
         f"{len(jobs)} episodes ({len(rows)} recorded) in {wall_s:.1f} s wall time "
         f"= {len(jobs) / wall_s:.2f} episodes/s"
     )
-    print(f"wrote {path}, {out / 'table.md'}, " + ", ".join(str(p) for p in plots))
+    failures = failure_commands(rows, TASK_FLAGS)
+    (out / "failures.txt").write_text("".join(line + "\n" for line in failures), encoding="utf-8")
+    if failures:
+        print(f"{len(failures)} failed episode(s); to run one again ({out / 'failures.txt'} lists all):")
+        for line in failures[:MAX_FAILURES_SHOWN]:
+            print(f"  {line}")
+    print(f"wrote {path}, {out / 'table.md'}, {out / 'failures.txt'}, " + ", ".join(str(p) for p in plots))
     return 0
 
 
@@ -406,6 +433,7 @@ def _dispatch(args: argparse.Namespace) -> int:
         return _bench(args)
     if args.command == "view":
         print(f"viewer: {write_viewer(args.run_dir)} (open it in a browser; #tick=N opens tick N)")
+        print(f"timeline: {write_timeline(args.run_dir)}")
         return 0
     if args.command == "detector":
         return vlm_cli.run(args)

@@ -27,6 +27,7 @@ from doremi_bt.episode import Episode, EpisodeLimits, EpisodeRecord
 from doremi_bt.errors import ConfigError, DoremiError
 from doremi_bt.events import EventLog
 from doremi_bt.frames import FrameRecordingLog, require_camera
+from doremi_bt.fused_detector import build_fused_detector, is_fused_spec
 from doremi_bt.planner import Planner, ScriptedPlanner
 from doremi_bt.registry import DETECTORS, PLANNERS, STRATEGIES, TASKS
 from doremi_bt.streams import EpisodeStreams
@@ -81,7 +82,13 @@ def split_spec(spec: str) -> tuple[str, str]:
 
 
 def make_detector(spec: str, task: Task, world: World, rng: np.random.Generator) -> Detector:
-    """The detector ``spec`` names; ``rng`` is the detector's own stream (its noise, its sampling)."""
+    """The detector ``spec`` names; ``rng`` is the detector's own stream (its noise, its sampling).
+
+    A fused spec (``holding=suction,*=oracle``: an ``=`` with no ``:`` before it) routes each
+    constraint kind to the detector of its sub-spec (``doremi_bt.fused_detector``); the members
+    share ``rng``."""
+    if is_fused_spec(spec):
+        return build_fused_detector(spec, lambda sub_spec: make_detector(sub_spec, task, world, rng))
     name, argument = split_spec(spec)
     if name == "oracle":
         oracle = task.oracle(world)

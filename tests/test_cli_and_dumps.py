@@ -154,3 +154,29 @@ def test_without_graphviz_dumps_fall_back_to_text_and_dot(tmp_path, monkeypatch)
     paths = write_tree_dumps(root, tmp_path, "t")
     assert sorted(p.suffix for p in paths) == [".dot", ".txt"]
     assert "apt-get install graphviz" in dumps.GRAPHVIZ_HINT
+
+
+def test_replay_interleaves_events_and_shows_only_what_changed(tmp_path, capsys):
+    argv = ["run", "stack", "--seed", "0", "--knock-at", "4.5", "--no-images", "--dump-dir", str(tmp_path)]
+    assert main(argv) in (0, 1)
+    capsys.readouterr()
+    log = str(tmp_path / "events.jsonl")
+    assert main(["replay", log]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert main(["replay", log, "--full"]) == 0
+    full = capsys.readouterr().out.splitlines()
+    assert len(lines) < len(full) / 5
+    text = "\n".join(lines)
+    assert "! violation: the red block is on the brown block" in text
+    assert "detector: the red block is on the brown block? yes -> no" in text
+    assert "~ disturbance: tower" in text and "# replan #1 (violation)" in text
+    assert "x aborted: (4) Place the green block on the red block" in text
+    assert "[* -> ✓]" in text  # a change, shown as old -> new
+    # events come in log order, between the ticks: the violation before the replan's snapshot
+    assert text.index("! violation") < text.index("before replan-1:") < text.index("= end: ")
+    # after the first tick of a tree only changed nodes are listed: no unchanged '[-]' line
+    headers = [i for i, line in enumerate(lines) if line.startswith("tick ")]
+    second = lines[headers[1] + 1 : headers[2]]
+    tree_lines = [line for line in second if not line.startswith("  @ ")]
+    assert tree_lines and all(" -> " in line for line in tree_lines)
+    assert main(["replay", log, "--tick", "99999"]) == 2

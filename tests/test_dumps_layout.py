@@ -54,7 +54,7 @@ def test_a_run_clears_only_its_own_earlier_files(tmp_path):
 def test_default_stack_png_fits_a_screen_and_is_titled(tmp_path):
     imageio = pytest.importorskip("imageio.v3")
     assert main(["run", "stack", "--seed", "0", "--knock-at", "4.5", "--dump-dir", str(tmp_path)]) == 0
-    pngs = sorted(tmp_path.glob("*.png"))
+    pngs = sorted(tmp_path.glob("[0-9][0-9]-*.png"))  # the tree dumps, not timeline.png
     assert pngs[0].name == "00-start.png" and len(pngs) == 4
     for png in pngs:
         height, width = imageio.imread(png).shape[:2]
