@@ -10,9 +10,8 @@
 
       <!-- docs-test: skip (needs a GPU) -->
 
-  The reason is shown as the skip reason. ``UNMARKED`` lists such blocks on pages that do not
-  carry the marker yet. The ``test_*`` functions a block defines are called, with the pytest
-  plugin's fixtures by name.
+  Such a block is not run; a page must keep at least one block that runs. The ``test_*``
+  functions a block defines are called, with the pytest plugin's fixtures by name.
 """
 
 import inspect
@@ -29,11 +28,6 @@ EXAMPLES = sorted(p for p in (ROOT / "docs" / "examples").glob("*.py") if not p.
 EXAMPLE_TESTS = sorted((ROOT / "docs" / "examples").glob("test_*.py"))
 SKIP = re.compile(r"<!--\s*docs-test:\s*skip\s*\((?P<reason>[^)]*)\)\s*-->")
 FENCE = re.compile(r"^```python[^\n]*\n(?P<code>.*?)^```", re.MULTILINE | re.DOTALL)
-# (page, block number from 1): why it cannot run. To be replaced by markers on those pages.
-UNMARKED = {
-    ("detectors.md", 1): "a signature, not a program",
-    ("detectors.md", 2): "a signature, not a program",
-}
 
 
 def doc_blocks(page: Path) -> list[tuple[int, str, str]]:
@@ -43,7 +37,7 @@ def doc_blocks(page: Path) -> list[tuple[int, str, str]]:
     for number, found in enumerate(FENCE.finditer(text), start=1):
         before = text[: found.start()].rstrip().rsplit("\n", 1)[-1]
         marker = SKIP.search(before)
-        reason = marker.group("reason") if marker else UNMARKED.get((page.name, number), "")
+        reason = marker.group("reason") if marker else ""
         blocks.append((number, found.group("code"), reason))
     return blocks
 
@@ -79,8 +73,8 @@ def test_doc_code_blocks_run(page, tmp_path, monkeypatch, request):
             if name.startswith("test_") and inspect.isfunction(value) and name not in called:
                 called.add(name)  # the plugin's fixtures, as pytest would hand them
                 value(**{arg: request.getfixturevalue(arg) for arg in inspect.signature(value).parameters})
-    if skipped and len(skipped) == len(doc_blocks(page)):
-        pytest.skip("; ".join(skipped))
+    # A page whose every block is marked skip would test nothing: use a text or bash fence there.
+    assert len(skipped) < len(doc_blocks(page)), f"{page.name}: every python block is skipped ({skipped})"
 
 
 def test_the_push_skill_on_the_skills_page_is_skills_push():

@@ -174,7 +174,8 @@ def test_drop_draws_do_not_shift_the_pick_failures():
     with HumanoidWorld(config) as w:
         first = picks(w, 0)
         assert first == picks(w, 5)
-    assert True in first and False in first
+    # The comparison means something only if the picks mix hits and misses.
+    assert sorted(set(first)) == [False, True], f"pick outcomes did not mix: {first}"
 
 
 def test_an_obstacle_appears_ahead_and_the_oracle_and_camera_see_it():
