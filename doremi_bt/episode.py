@@ -117,7 +117,10 @@ class Episode:
         self._nodes: list[Behaviour] = []
         self._plan_done_s: float | None = None  # [s] when the tree succeeded; the goal then settles
         self._pending_recorded = False
-        self._watched_constraints: list[Constraint] = []
+        # The current plan's steps by label, and those done: the truth watch follows only the
+        # constraints of steps still ahead (a done step's constraint can no longer be violated).
+        self._plan_ahead: dict[str, Step] = {}
+        self._done_labels: set[str] = set()
         # Ground truth beside the detector, for the latency and false-abort figures.
         self.truth = TruthWatch(oracle, world) if oracle is not None else None
         self._last_judgement: tuple[float, Judgement | None] | None = None
@@ -187,7 +190,8 @@ class Episode:
         self.clock.advance(self.control_dt_s)
         self._flush_disturbances()
         if self.truth is not None:
-            self.truth.update(self._watched_constraints, self.clock.now_s)
+            ahead = [s for label, s in self._plan_ahead.items() if label not in self._done_labels]
+            self.truth.update([c for step in ahead for c in step.constraints], self.clock.now_s)
 
     def run(self) -> EpisodeRecord:
         while not self.tick():
@@ -232,6 +236,8 @@ class Episode:
             fields.update(self._judge(str(fields["constraint"])))
         elif kind == "skill_ended" and fields.get("outcome") == "aborted":
             fields.update(self._abort_figures())
+        elif kind == "skill_ended" and fields.get("outcome") == "succeeded":
+            self._done_labels.add(str(fields["step"]))
         event = {"kind": kind, **fields}
         self.history.observe(event)
         self.recorder.observe(event)
@@ -371,12 +377,11 @@ class Episode:
         return rollout(self.planner, self.task, history, feedback, self.limits.max_plan_steps)
 
     def _compile(self, steps: Sequence[Step], start: int) -> Behaviour:
-        """The plan subtree; its constraints are watched in the world from now on."""
-        for constraint in (c for step in steps for c in step.constraints):
-            if constraint not in self._watched_constraints:
-                self._watched_constraints.append(constraint)
+        """The plan subtree; its steps' constraints are watched in the world until each is done."""
         skills = self.strategy.skills
-        self.history.expect({step_label(s, i, skills): s for i, s in enumerate(steps, start=start)})
+        self._plan_ahead = {step_label(s, i, skills): s for i, s in enumerate(steps, start=start)}
+        self._done_labels = set()
+        self.history.expect(self._plan_ahead)
         return self.strategy.plan_tree(steps, start_index=start)
 
     def _succeed(self) -> None:

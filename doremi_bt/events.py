@@ -7,6 +7,8 @@ import json
 from pathlib import Path
 from typing import IO, Any
 
+from doremi_bt.errors import DoremiError
+
 
 class EventLog:
     """Append-only record of what happened in an episode: ``log.emit("violation", t_s=1.2, ...)``."""
@@ -58,3 +60,21 @@ def read_events(path: str | Path) -> list[dict[str, Any]]:
             except json.JSONDecodeError:
                 break
     return events
+
+
+RUN_LOG = "events.jsonl"
+_NOT_A_RUN = "accepted: a --dump-dir of 'doremi-bt run'"
+
+
+def read_run_events(run_dir: str | Path) -> list[dict[str, Any]]:
+    """The events of the run whose dumps are in ``run_dir``; a folder without a log is an error."""
+    log = Path(run_dir) / RUN_LOG
+    if not log.is_file():
+        raise DoremiError(f"no {RUN_LOG} in {str(run_dir)!r}; {_NOT_A_RUN}")
+    return read_events(log)
+
+
+def not_a_run_log(run_dir: str | Path, error: Exception) -> DoremiError:
+    """The error for a log whose events are not what 'doremi-bt run' writes."""
+    log = Path(run_dir) / RUN_LOG
+    return DoremiError(f"{log} is not an {RUN_LOG} from 'doremi-bt run' ({type(error).__name__}: {error})")

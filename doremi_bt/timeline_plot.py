@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from doremi_bt.errors import DoremiError
-from doremi_bt.events import read_events
+from doremi_bt.events import not_a_run_log, read_run_events
 
 if TYPE_CHECKING:
     from matplotlib.artist import Artist
@@ -172,15 +172,11 @@ def timeline_figure(events: Sequence[dict[str, Any]], title: str = "") -> Figure
 def write_timeline(run_dir: str | Path) -> Path:
     """Write ``RUN_DIR/timeline.png`` from ``RUN_DIR/events.jsonl``."""
     folder = Path(run_dir)
-    log = folder / "events.jsonl"
-    if not log.is_file():
-        raise DoremiError(f"no events.jsonl in {str(folder)!r}; accepted: a --dump-dir of 'doremi-bt run'")
+    events = read_run_events(folder)
     try:
-        figure = timeline_figure(read_events(log), title=folder.resolve().name)
+        figure = timeline_figure(events, title=folder.resolve().name)
     except (KeyError, TypeError, ValueError, AttributeError) as error:
-        raise DoremiError(
-            f"{log} is not an events.jsonl from 'doremi-bt run' ({type(error).__name__}: {error})"
-        ) from None
+        raise not_a_run_log(folder, error) from None
     target = folder / TIMELINE_FILE
     figure.savefig(target, dpi=100, bbox_inches="tight")
     return target

@@ -36,10 +36,15 @@ class TruthWatch:
         self._holds: dict[str, bool] = {}
         self._false_since: dict[str, float] = {}  # [s] when each constraint last went false
         self._unjudged: set[str] = set()  # sentences the oracle cannot read (a VLM-only wording)
+        self._asked_s: dict[str, float] = {}  # [s] when each was last asked: once per instant
 
     def update(self, constraints: Sequence[Constraint], now_s: float) -> None:
         """Ask the oracle about ``constraints`` now and note those that just became false."""
-        watched = [c for c in dict.fromkeys(constraints) if c.text not in self._unjudged]
+        watched = [
+            c
+            for c in dict.fromkeys(constraints)
+            if c.text not in self._unjudged and self._asked_s.get(c.text) != now_s
+        ]
         if not watched:
             return
         observation = self.world.observe()
@@ -58,6 +63,7 @@ class TruthWatch:
             if not verdict.satisfied and self._holds.get(text, True):
                 self._false_since[text] = now_s
             self._holds[text] = verdict.satisfied
+            self._asked_s[text] = now_s
 
     def judge(self, constraint: Constraint, now_s: float) -> Judgement | None:
         """A violation of ``constraint`` called at ``now_s`` (None: the oracle cannot judge it)."""

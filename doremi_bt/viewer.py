@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from doremi_bt.errors import DoremiError
-from doremi_bt.events import read_events
+from doremi_bt.events import not_a_run_log, read_run_events
 from doremi_bt.frames import FRAMES_FILE, read_frames
 from doremi_bt.viewer_page import PAGE
 
@@ -154,15 +154,11 @@ def episode_view_data(
 def write_viewer(run_dir: str | Path) -> Path:
     """Write ``RUN_DIR/view.html`` from the run's ``events.jsonl`` (and ``frames.jsonl``)."""
     folder = Path(run_dir)
-    log = folder / "events.jsonl"
-    if not log.is_file():
-        raise DoremiError(f"no events.jsonl in {str(folder)!r}; accepted: a --dump-dir of 'doremi-bt run'")
+    events = read_run_events(folder)
     try:
-        data = episode_view_data(read_events(log), read_frames(folder / FRAMES_FILE))
+        data = episode_view_data(events, read_frames(folder / FRAMES_FILE))
     except (KeyError, TypeError, ValueError, AttributeError) as error:
-        raise DoremiError(
-            f"{log} is not an events.jsonl from 'doremi-bt run' ({type(error).__name__}: {error})"
-        ) from None
+        raise not_a_run_log(folder, error) from None
     # '</' inside the inline JSON would end the script element early.
     blob = json.dumps(data).replace("</", "<\\/")
     page = PAGE.replace("__TITLE__", html.escape(str(folder.resolve().name))).replace("__DATA__", blob)

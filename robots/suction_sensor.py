@@ -10,23 +10,16 @@ from __future__ import annotations
 
 from typing import Any
 
-from doremi_bt.detector import FactOracle
 from doremi_bt.errors import ConfigError, DetectorError
 from doremi_bt.facts import Fact
 from robots import predicates
-from robots.arm_world import ArmObservation, ArmWorld
+from robots.arm_world import ArmWorld
+from robots.oracle import ArmOracle
 
 
-class SuctionSensor(FactOracle):
-    """Answers "The robot is holding red block" (and its negation) from the suction cup's state."""
-
-    def state_of(self, observation: Any) -> ArmWorld:
-        world = observation.world if isinstance(observation, ArmObservation) else observation
-        if not isinstance(world, ArmWorld):
-            raise DetectorError(
-                f"the suction sensor needs an ArmObservation or ArmWorld, got {type(observation).__name__}"
-            )
-        return world
+class SuctionSensor(ArmOracle):
+    """Answers "The robot is holding red block" (and its negation) from the suction cup's state;
+    it reads the arm world as the oracle does (``ArmOracle.state_of``), and judges only holding."""
 
     def judge(self, state: Any, fact: Fact) -> bool:
         if fact.predicate != "holding":

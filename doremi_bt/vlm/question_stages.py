@@ -99,6 +99,40 @@ def query_support_loss(head: Any, features: Any, supports: Any) -> Any:
     return torch.nn.functional.cross_entropy(head(query_out).flatten(0, 1), supports.flatten())
 
 
+def _question_step(
+    model: Any,
+    features: Any,
+    index: Any,
+    bank: QuestionBank,
+    rows: Any,
+    yes_no: Any,
+    query_head: Any,
+    supports: Any,
+    optimizer: Any,
+    schedule: Any,
+    parameters: list[Any],
+) -> tuple[float, float]:
+    """One optimiser step on a batch of questions (plus the query-support loss when there is a
+    head); returns its loss and accuracy."""
+    import torch
+
+    from doremi_bt.vlm.detector import score_questions
+
+    log_odds = score_questions(
+        model, features, index, bank.input_ids[rows], bank.attention_mask[rows], *yes_no
+    )
+    loss = torch.nn.functional.binary_cross_entropy_with_logits(log_odds, bank.labels[rows])
+    if query_head is not None:
+        loss = loss + query_support_loss(query_head, features, supports)
+    optimizer.zero_grad()
+    loss.backward()  # type: ignore[no-untyped-call]
+    torch.nn.utils.clip_grad_norm_(parameters, 1.0)
+    optimizer.step()
+    schedule.step()
+    accuracy = ((log_odds.detach() > 0).float() == bank.labels[rows]).float().mean()
+    return float(loss.detach()), float(accuracy)
+
+
 def train_language(
     model: Any,
     processor: Any,
@@ -112,7 +146,6 @@ def train_language(
     """Stage 2 with the vision tower frozen; returns the auxiliary query head (or None) for stage 3."""
     import torch
 
-    from doremi_bt.vlm.detector import score_questions
 
     for parameter in model.vision_model.parameters():
         parameter.requires_grad_(False)
@@ -131,21 +164,20 @@ def train_language(
         scenes_in = bank.scene[rows]
         unique, index = torch.unique(scenes_in, return_inverse=True)
         features = image_features_from_vision(model, cache[unique].float())
-        log_odds = score_questions(
-            model, features, index, bank.input_ids[rows], bank.attention_mask[rows], *yes_no
-        )
-        loss = torch.nn.functional.binary_cross_entropy_with_logits(log_odds, bank.labels[rows])
-        if query_head is not None:
-            loss = loss + query_support_loss(query_head, features, supports[unique])
-        optimizer.zero_grad()
-        loss.backward()  # type: ignore[no-untyped-call]
-        torch.nn.utils.clip_grad_norm_(parameters, 1.0)
-        optimizer.step()
-        schedule.step()
+        supported = supports[unique] if query_head is not None else None
         running.append(
-            (
-                float(loss.detach()),
-                float(((log_odds.detach() > 0).float() == bank.labels[rows]).float().mean()),
+            _question_step(
+                model,
+                features,
+                index,
+                bank,
+                rows,
+                yes_no,
+                query_head,
+                supported,
+                optimizer,
+                schedule,
+                parameters,
             )
         )
         if (step + 1) % config.log_every == 0:
@@ -181,7 +213,6 @@ def train_joint(
     (each image shifted by up to ``shift_px`` pixels, as in stage 1)."""
     import torch
 
-    from doremi_bt.vlm.detector import score_questions
 
     by_scene: dict[int, list[int]] = {}
     for row, scene in enumerate(bank.scene.tolist()):
@@ -202,21 +233,20 @@ def train_joint(
         images, _ = shifted(scenes.images[chosen], scenes.masks[chosen], shift_px, rng)
         pixels = pixels_from_uint8(images, processor)
         features = model.get_image_features(pixel_values=pixels, return_dict=True)
-        log_odds = score_questions(
-            model, features, index, bank.input_ids[rows], bank.attention_mask[rows], *yes_no
-        )
-        loss = torch.nn.functional.binary_cross_entropy_with_logits(log_odds, bank.labels[rows])
-        if query_head is not None:
-            loss = loss + query_support_loss(query_head, features, supports[torch.from_numpy(chosen)])
-        optimizer.zero_grad()
-        loss.backward()  # type: ignore[no-untyped-call]
-        torch.nn.utils.clip_grad_norm_(parameters, 1.0)
-        optimizer.step()
-        schedule.step()
+        supported = supports[torch.from_numpy(chosen)] if query_head is not None else None
         running.append(
-            (
-                float(loss.detach()),
-                float(((log_odds.detach() > 0).float() == bank.labels[rows]).float().mean()),
+            _question_step(
+                model,
+                features,
+                index,
+                bank,
+                rows,
+                yes_no,
+                query_head,
+                supported,
+                optimizer,
+                schedule,
+                parameters,
             )
         )
         if (step + 1) % log_every == 0:
