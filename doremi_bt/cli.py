@@ -36,7 +36,7 @@ from doremi_bt.cli_input import (
 )
 from doremi_bt.defaults import DETECTOR_PERIOD_S, MAX_REPLANS
 from doremi_bt.dumps import GRAPHVIZ_HINT, graphviz_available, write_tree_dumps
-from doremi_bt.errors import DoremiError
+from doremi_bt.errors import ConfigError, DoremiError
 from doremi_bt.events import read_events
 from doremi_bt.frames import DEFAULT_FRAMES
 from doremi_bt.plan import parse_plan
@@ -121,7 +121,7 @@ def _parser() -> argparse.ArgumentParser:
         type=int,
         nargs="?",
         const=DEFAULT_FRAMES,
-        default=0,
+        default=None,
         metavar="N",
         help=f"keep the detector's camera image at up to N queries (default {DEFAULT_FRAMES}) for 'view'",
     )
@@ -221,6 +221,9 @@ def _run(args: argparse.Namespace) -> int:
     positive_seconds("--detector-timeout", args.detector_timeout)
     check_planner(args.planner, args.model)
     record_to = check_record_target(args.record) if args.record else None
+    if args.frames is not None and args.frames < 1:
+        raise ConfigError(f"--frames {args.frames}: accepted: an integer >= 1 (leave it out to record none)")
+    frames = args.frames if args.frames is not None else (DEFAULT_FRAMES if record_to else 0)
     out = folder(args.dump_dir, "--dump-dir")
     detector = args.detector
     if args.detector_timeout is not None:
@@ -240,7 +243,7 @@ def _run(args: argparse.Namespace) -> int:
         dump_dir=args.dump_dir,
         images=not args.no_images,
         gui=args.gui,
-        frames=args.frames or (DEFAULT_FRAMES if record_to else 0),
+        frames=frames,
     )
     if not args.json:
         record = run(spec)

@@ -45,6 +45,10 @@ def test_view_and_frames_refuse_bad_input(tmp_path, capsys):
     argv = ["run", "symbolic-stack", "--frames", "--dump-dir", str(tmp_path), "--no-images"]
     assert main(argv) == 2
     assert "--frames needs a world with a camera" in capsys.readouterr().err
+    zero = ["run", "stack", "--frames", "0", "--record", str(tmp_path / "r.gif"), "--dump-dir", str(tmp_path)]
+    assert main(zero) == 2  # not silently overridden by --record
+    assert "--frames 0: accepted: an integer >= 1" in capsys.readouterr().err
+    assert not (tmp_path / "r.gif").exists()
 
 
 @pytest.mark.skipif(CHROMIUM is None, reason="no chromium binary found (Debian: apt-get install chromium)")
