@@ -25,6 +25,19 @@ SCRIPT = (
 )
 
 
+def scripted_stack(world: ArmWorld) -> list[tuple[str, float]]:
+    """Run :data:`SCRIPT` in a reset ``world``: the arm's physics and motions alone (no tree, no
+    detector); return each motion's kind and sim duration [s]."""
+    durations = []
+    for kind, obj, receptacle in SCRIPT:
+        motion: Motion = PickMotion(world, obj) if receptacle is None else PlaceMotion(world, obj, receptacle)
+        t0 = world.time_s
+        while motion.advance() == "running":
+            world.step()
+        durations.append((kind, world.time_s - t0))
+    return durations
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=10)
@@ -38,14 +51,8 @@ def main() -> None:
         for episode in range(args.episodes):
             world.reset(np.random.default_rng(args.seed + episode))
             start = time.perf_counter()
-            for kind, obj, receptacle in SCRIPT:
-                motion: Motion = (
-                    PickMotion(world, obj) if receptacle is None else PlaceMotion(world, obj, receptacle)
-                )
-                t0 = world.time_s
-                while motion.advance() == "running":
-                    world.step()
-                durations[kind].append(world.time_s - t0)
+            for kind, duration_s in scripted_stack(world):
+                durations[kind].append(duration_s)
             wall_total += time.perf_counter() - start
             sim_total += world.time_s
             stacked += on(world, "red block", "brown block") and on(world, "green block", "red block")

@@ -1,36 +1,103 @@
-"""Sim speed of whole episodes through the runner (tree, detector, physics; no dumps).
+"""Sim speed of whole episodes through the runner (tree, detector, physics; no dumps), as a ratio
+to the arm's physics and motions alone, both measured in this run.
 
-Run: .venv/bin/python benchmarks/bench_episode.py [--task stack] [--strategy doremi] [--episodes 20]
+Three kinds of episode run in turn, one of each per seed, ``--rounds`` times, so that a machine
+whose speed drifts slows all three alike:
+
+* physics: ``bench_arm_sim``'s scripted 3-block stack (pick and place motions, no tree, no
+  detector) on one world, its resets not timed;
+* reused: whole episodes (``runner.run``) sharing one ``WorldCache``, as a ``doremi-bt bench``
+  worker runs them (world resets timed, the first build too);
+* fresh: the same episodes, each building and closing its own world.
+
+Speed is sim seconds per wall second over a round's episodes of a kind; the ratios divide the
+whole episodes' speed by the physics' of the same round; the medians over the rounds are printed.
+
+Run: .venv/bin/python benchmarks/bench_episode.py [--task stack] [--episodes 12] [--rounds 3]
 """
 
 from __future__ import annotations
 
 import argparse
+import statistics
 import time
 
+import numpy as np
+from bench_arm_sim import scripted_stack
+
 from doremi_bt.runner import RunSpec, run
+from doremi_bt.world_cache import WorldCache
+from robots.arm_world import ArmWorld, ArmWorldConfig
+
+
+def physics_episode(world: ArmWorld, seed: int) -> tuple[float, float]:
+    """(sim s, wall s) of the scripted stack's motions and physics (the reset not timed)."""
+    world.reset(np.random.default_rng(seed))
+    start = time.perf_counter()
+    scripted_stack(world)
+    return world.time_s, time.perf_counter() - start
+
+
+def whole_episode(
+    args: argparse.Namespace, seed: int, worlds: WorldCache | None
+) -> tuple[float, float, bool]:
+    """(sim s, wall s, success) of one whole episode, its world's reset or build timed."""
+    spec = RunSpec(task=args.task, strategy=args.strategy, detector=args.detector, seed=seed)
+    start = time.perf_counter()
+    record = run(spec, worlds=worlds)
+    return record.exec_time_s, time.perf_counter() - start, record.success
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", default="stack")
     parser.add_argument("--strategy", default="doremi")
     parser.add_argument("--detector", default="oracle")
-    parser.add_argument("--episodes", type=int, default=20)
+    parser.add_argument("--episodes", type=int, default=12)
+    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
-    sim_s = wall_s = 0.0
+    if args.episodes < 1 or args.rounds < 1:
+        parser.error("--episodes and --rounds must be >= 1")
+    run(RunSpec(task=args.task, seed=10**6))  # warm the imports and file caches, not timed
+    names = ("physics", "reused", "fresh")
+    rows: dict[str, list[float]] = {name: [] for name in names}  # sim-s per wall-s, per round
+    ratios: dict[str, list[float]] = {"reused": [], "fresh": []}
+    per_episode: dict[str, list[float]] = {"reused": [], "fresh": []}
     successes = 0
-    for seed in range(args.episodes):
-        start = time.perf_counter()
-        record = run(RunSpec(task=args.task, strategy=args.strategy, detector=args.detector, seed=seed))
-        wall_s += time.perf_counter() - start
-        sim_s += record.exec_time_s
-        successes += record.success
+    worlds = WorldCache()  # kept across the rounds, as a bench worker keeps it across its jobs
+    with ArmWorld(ArmWorldConfig()) as physics_world:
+        for _ in range(args.rounds):
+            sums = {name: [0.0, 0.0] for name in names}  # [sim s, wall s]
+            successes = 0
+            # One episode of each kind in turn: a drift in the machine's speed slows all three alike.
+            for seed in range(args.seed, args.seed + args.episodes):
+                for name in names:
+                    if name == "physics":
+                        sim_s, wall_s = physics_episode(physics_world, seed)
+                    else:
+                        sim_s, wall_s, ok = whole_episode(args, seed, worlds if name == "reused" else None)
+                        successes += ok and name == "reused"
+                    sums[name][0] += sim_s
+                    sums[name][1] += wall_s
+            for name in names:
+                rows[name].append(sums[name][0] / sums[name][1])
+            for name in ("reused", "fresh"):
+                ratios[name].append(rows[name][-1] / rows["physics"][-1])
+                per_episode[name].append(sums[name][1] / args.episodes * 1000)
+    worlds.close()
     print(
-        f"{args.task} / {args.strategy} / {args.detector}: {args.episodes} episodes, {successes} succeeded, "
-        f"{sim_s:.1f} sim-s in {wall_s:.2f} wall-s = {sim_s / wall_s:.1f}x real time "
-        f"({wall_s / args.episodes * 1000:.0f} ms per episode, world setup included)"
+        f"{args.task} / {args.strategy} / {args.detector}: {args.episodes} episodes x {args.rounds} rounds, "
+        f"{successes}/{args.episodes} succeeded; medians over the rounds:"
     )
+    print(f"  physics and motions alone: {statistics.median(rows['physics']):6.1f} sim-s per wall-s")
+    for name in ("reused", "fresh"):
+        print(
+            f"  whole episodes, {name + ' world':13}: {statistics.median(rows[name]):6.1f} sim-s per wall-s "
+            f"= {statistics.median(ratios[name]):.2f}x physics "
+            f"({statistics.median(per_episode[name]):.0f} ms per episode; ratios per round: "
+            f"{', '.join(f'{r:.2f}' for r in ratios[name])})"
+        )
 
 
 if __name__ == "__main__":

@@ -31,9 +31,12 @@ from doremi_bt import defaults
 from doremi_bt.bench_safety import check_ray_address, die_with_parent
 from doremi_bt.detector import ConfusionRates
 from doremi_bt.errors import ConfigError
+from doremi_bt.fused_detector import is_fused_spec, parse_fused_spec
 from doremi_bt.progress import Progress
 from doremi_bt.registry import DETECTORS, PLANNERS, STRATEGIES, TASKS
 from doremi_bt.runner import RunSpec, make_task, run, split_spec
+from doremi_bt.strategy_spec import parse_strategy_spec, strategy_name
+from doremi_bt.world_cache import WorldCache
 
 BACKENDS = ("process", "ray")
 # Everything that changes an episode: rows recorded under another configuration are not reused.
@@ -71,6 +74,9 @@ JSON_FIELDS = ("violations", "reaction_latencies_s", "steps", "disturbances")
 # Fields that vary from run to run on the same inputs (timing), left out of comparisons.
 NONDETERMINISTIC_FIELDS = ("wall_s",)
 MAX_ATTEMPTS = 2  # a job whose worker process died is tried once more, then recorded as an error
+# This process's kept world: a worker's episodes with the same world configuration reset it
+# rather than build a new one (doremi_bt.world_cache; the records are the same either way).
+WORLDS = WorldCache()
 
 
 @dataclass(frozen=True)
@@ -87,7 +93,7 @@ class Job:
     """One episode of a sweep."""
 
     setting: Setting
-    strategy: str
+    strategy: str  # a registered name, or a spec's label ("doremi:confirmations=2"): the column
     seed: int
     episode: int
     detector: str = "oracle"
@@ -135,7 +141,7 @@ class Job:
     def spec(self) -> RunSpec:
         return RunSpec(
             task=self.setting.task,
-            strategy=self.strategy,
+            strategy=strategy_name(self.strategy),
             seed=self.episode_seed,
             planner=self.planner,
             planner_model=self.planner_model,
@@ -165,7 +171,11 @@ def make_jobs(
     **options: Any,
 ) -> list[Job]:
     """Every episode of the grid; ``options`` are further ``Job`` fields (``strategy_options``,
-    ``detector_period_s``, ``max_replans``, ``time_limit_s``). The names are checked first."""
+    ``detector_period_s``, ``max_replans``, ``time_limit_s``). The names are checked first.
+
+    Each of ``strategies`` is a name or a spec, ``NAME:key=value,...``
+    (:mod:`doremi_bt.strategy_spec`): its jobs are labelled by the spec and run with
+    ``strategy_options`` updated by the spec's options."""
     if seeds < 1 or episodes < 1:
         raise ConfigError(f"need at least one seed and one episode, got seeds={seeds}, episodes={episodes}")
     if not settings or not strategies:
@@ -175,10 +185,26 @@ def make_jobs(
     unknown = sorted(set(options) - {"strategy_options", "detector_period_s", "max_replans", "time_limit_s"})
     if unknown:
         raise ConfigError(f"make_jobs does not take {unknown}")
+    specs = [parse_strategy_spec(strategy) for strategy in strategies]
+    labels = [spec.label for spec in specs]
+    twice = sorted({label for label in labels if labels.count(label) > 1})
+    if twice:
+        raise ConfigError(f"the strategy {twice[0]!r} is selected twice")
+    shared = dict(options.pop("strategy_options", None) or {})
     jobs = [
-        Job(setting, strategy, seed, episode, detector, planner, planner_model, **options)
+        Job(
+            setting,
+            spec.label,
+            seed,
+            episode,
+            detector,
+            planner,
+            planner_model,
+            strategy_options={**shared, **spec.options},
+            **options,
+        )
         for setting in settings
-        for strategy in strategies
+        for spec in specs
         for seed in range(seeds)
         for episode in range(episodes)
     ]
@@ -198,7 +224,7 @@ def validate_jobs(jobs: Sequence[Job]) -> None:
             continue
         seen.add(names)
         TASKS.get(job.setting.task)
-        strategy = STRATEGIES.get(job.strategy)
+        strategy = STRATEGIES.get(strategy_name(job.strategy))
         _check_episode_options(job)
         _check_detector(job.detector)
         _check_planner(job.planner)
@@ -207,6 +233,8 @@ def validate_jobs(jobs: Sequence[Job]) -> None:
             try:
                 strategy(skills, detector_period_s=job.detector_period_s, **job.strategy_options)
             except TypeError as error:
+                raise ConfigError(f"strategy {job.strategy!r}: {error}") from None
+            except ValueError as error:  # an option the strategy refuses by its value
                 raise ConfigError(f"strategy {job.strategy!r}: {error}") from None
 
 
@@ -221,6 +249,11 @@ def _check_episode_options(job: Job) -> None:
 
 
 def _check_detector(spec: str) -> None:
+    if is_fused_spec(spec):  # each member of "holding=suction,*=vlm" on its own
+        for members in parse_fused_spec(spec).values():
+            for member in members:
+                _check_detector(member)
+        return
     name, argument = split_spec(spec)
     if name == "oracle":
         if argument:
@@ -247,7 +280,7 @@ def run_job(job: Job) -> dict[str, Any]:
     row.update(zip(KEY_FIELDS, job.key, strict=True))
     row.update(episode_seed=job.episode_seed)
     try:
-        record = run(job.spec()).to_dict()
+        record = run(job.spec(), worlds=WORLDS).to_dict()
         for name in ROW_FIELDS:
             if name in record and name not in KEY_FIELDS:
                 row[name] = json.dumps(record[name]) if name in JSON_FIELDS else record[name]
@@ -424,6 +457,7 @@ def run_sweep(
         else:
             _run_in_processes(todo, workers, record)
     finally:
+        WORLDS.close()  # the kept world of the episodes run in this process
         sink.close()
         bar.close()
     return path

@@ -12,13 +12,14 @@ import json
 import math
 from collections import defaultdict
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from doremi_bt.bench import Setting
+from doremi_bt.strategy_spec import strategy_name
 
 TIME_SHOWN_FROM_SUCCESS = 80.0  # [%]
 
@@ -73,6 +74,32 @@ class Summary:
     aborts: int = 0
     false_aborts: int = 0  # aborts on a violation the world did not bear out
     latencies_s: tuple[float, ...] = ()  # [s] per true abort, from the world change to the abort
+
+
+def for_strategies(grid: Grid, labels: Sequence[str]) -> Grid:
+    """``grid`` with exactly the columns ``labels`` (names or specs, ``doremi:confirmations=2``), in
+    that order: a spec is timed when its strategy is and titled "<its strategy's title> <options>";
+    only a plain name gets the paper's numbers (a spec's options are not the paper's)."""
+    timed = {*grid.timed_strategies}
+    titles = dict(grid.strategy_titles)
+    for label in labels:
+        name = strategy_name(label)
+        if label != name:
+            titles.setdefault(label, f"{grid.strategy_titles.get(name, name)} {label.partition(':')[2]}")
+            if name in grid.timed_strategies:
+                timed.add(label)
+    return replace(
+        grid,
+        strategies=tuple(labels),
+        timed_strategies=tuple(label for label in labels if label in timed),
+        strategy_titles=titles,
+    )
+
+
+def _with_ran(grid: Grid, stats: Mapping[tuple[str, str, str], Any]) -> Grid:
+    """``grid`` with the strategies that ran outside its own (specs, other names) after its own."""
+    extra = sorted({key[2] for key in stats} - set(grid.strategies))
+    return for_strategies(grid, [*grid.strategies, *extra]) if extra else grid
 
 
 def _truthy(value: Any) -> bool:
@@ -137,6 +164,7 @@ def abort_table(grid: Grid, rows: Sequence[Mapping[str, Any]]) -> str:
     """Per setting and strategy that aborts: aborts (false ones: the constraint held in the world)
     and the median reaction latency, from the world change that made the constraint false."""
     stats = summarise(rows)
+    grid = _with_ran(grid, stats)
     strategies = [s for s in grid.strategies if any(k[2] == s and v.aborts for k, v in stats.items())]
     if not strategies:
         return ""
@@ -173,6 +201,7 @@ def _cell(mean: float | None, std: float | None, digits: int) -> str:
 def markdown_table(grid: Grid, rows: Sequence[Mapping[str, Any]]) -> str:
     """The table, each cell "ours (paper)"."""
     stats = summarise(rows)
+    grid = _with_ran(grid, stats)
     strategies = [s for s in grid.strategies if any(k[2] == s for k in stats)]
     timed = [s for s in grid.timed_strategies if s in strategies]
     head = ["task", "disturbance"]
@@ -235,6 +264,7 @@ def write_plots(grid: Grid, rows: Sequence[Mapping[str, Any]], out_dir: str | Pa
     from matplotlib.lines import Line2D
 
     stats = summarise(rows)
+    grid = _with_ran(grid, stats)
     colours = strategy_colours(grid)
     ran = {key[2] for key in stats}
     panels = [
@@ -315,7 +345,7 @@ def reproduce_command(row: Mapping[str, Any], task_flags: Mapping[str, str] | No
     from doremi_bt import defaults
 
     config = json.loads(row.get("config") or "{}")
-    words = ["doremi-bt", "run", str(row["task"]), "--strategy", str(row["strategy"])]
+    words = ["doremi-bt", "run", str(row["task"]), "--strategy", strategy_name(str(row["strategy"]))]
     words += ["--seed", str(row["episode_seed"])]
     words += [
         "--detector",

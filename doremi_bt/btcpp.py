@@ -5,10 +5,12 @@ Each py_trees node becomes the BT.CPP node that returns the same status on the s
 * ``Sequence`` → ``Sequence`` (memory) / ``ReactiveSequence``; ``Selector`` → ``Fallback`` /
   ``ReactiveFallback``; ``FailureIsSuccess`` → ``ForceSuccess``; ``Inverter`` → ``Inverter``.
 * ``Parallel`` → ``Parallel`` with ``failure_count="1"`` (py_trees fails on any child's failure).
-  BT.CPP decides after *each* child while py_trees ticks them all first, so the children that
-  never succeed (constraint conditions, the replan timer) go first and the child whose success
-  ends the Parallel goes last: a final constraint check that fails on the tick the skill succeeds
-  still fails the step.
+  A step's ``SuccessOnAll`` Parallel keeps its order (the skill, then its conditions) with
+  ``success_count`` = all children: both engines skip a child that has succeeded, and the step
+  succeeds once the skill and every condition's final check have. For the other policies BT.CPP
+  decides after *each* child while py_trees ticks them all first, so the children that never
+  succeed on their own (constraint conditions, the replan timer) go first and the child whose
+  success ends the Parallel goes last.
 * ``Retry`` → ``RetryUntilSuccessful`` around a Fallback that, after a failed attempt, stays
   RUNNING for one tick (py_trees restarts the attempt on the next tick; BT.CPP would restart it
   within the same tick) unless that was the last attempt, counted on the blackboard.
@@ -29,7 +31,7 @@ from doremi_bt.checks import SuccessCheck
 from doremi_bt.condition import ConstraintCondition
 from doremi_bt.errors import DoremiError
 from doremi_bt.plan import Constraint
-from doremi_bt.replan import Replan, ReplanAfterStep, ReplanTimer
+from doremi_bt.replan import AwaitAnswers, Replan, ReplanAfterStep, ReplanTimer
 from doremi_bt.skill import SkillLeaf
 
 # BT.CPP node type: (Action or Condition, its input ports).
@@ -40,6 +42,7 @@ LEAF_MODELS: dict[str, tuple[str, tuple[str, ...]]] = {
     "ReplanAfterStep": ("Action", ("constraints", "step", "source")),
     "Replan": ("Action", ("source", "describe_scene")),
     "ReplanTimer": ("Action", ("period_s",)),
+    "AwaitAnswers": ("Action", ("until_s",)),
 }
 
 # Leaves that only ever return RUNNING or FAILURE: they may sit before the deciding Parallel child.
@@ -83,6 +86,8 @@ def leaf_ports(leaf: Behaviour) -> tuple[str, dict[str, str]]:
         return "Replan", {"source": leaf.source, "describe_scene": str(leaf.describe_scene).lower()}
     if isinstance(leaf, ReplanTimer):
         return "ReplanTimer", {"period_s": f"{leaf.period_s:g}"}
+    if isinstance(leaf, AwaitAnswers):
+        return "AwaitAnswers", {"until_s": f"{leaf.until_s:.6g}"}
     raise BtcppExportError(f"no BT.CPP node type for leaf {leaf.name!r} ({type(leaf).__name__})")
 
 

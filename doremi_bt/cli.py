@@ -21,13 +21,14 @@ from typing import Any, TextIO
 
 from doremi_bt.animation import check_record_target, write_animation
 from doremi_bt.bench import iter_settings, make_jobs, read_rows, row_key, run_sweep
-from doremi_bt.bench_report import abort_table, failure_commands, markdown_table, write_plots
+from doremi_bt.bench_report import abort_table, failure_commands, for_strategies, markdown_table, write_plots
 from doremi_bt.btcpp import to_btcpp_xml
 from doremi_bt.cli_input import (
     OneLineParser,
     check_planner,
     fail,
     folder,
+    non_negative_seconds,
     one_line,
     package_version,
     positive_seconds,
@@ -43,6 +44,7 @@ from doremi_bt.plan import parse_plan
 from doremi_bt.registry import BENCHMARKS, DETECTORS, PLANNERS, STRATEGIES, TASKS
 from doremi_bt.replay import replay_lines
 from doremi_bt.runner import RunSpec, make_task, run
+from doremi_bt.strategy_spec import parse_value, split_strategy_specs
 from doremi_bt.timeline import format_timeline
 from doremi_bt.timeline_plot import write_timeline
 from doremi_bt.viewer import write_viewer
@@ -54,7 +56,8 @@ EXIT_BAD_INPUT = 2
 EXIT_INTERNAL_ERROR = 3  # a bug: one line, and the traceback with DOREMI_BT_TRACEBACK=1
 EXIT_INTERRUPTED = 130
 EXIT_BROKEN_PIPE = 141  # the reader went away (``doremi-bt replay ... | head``), as SIGPIPE gives
-# ``--detector-timeout S`` runs the detector as "timed:S:<detector>" (doremi_bt.detector.TimedDetector).
+# ``--detector-timeout S`` runs the detector as "timed:S:<detector>" (doremi_bt.detector.TimedDetector),
+# ``--detector-latency S`` as "lagged:S:<detector>" (doremi_bt.detector.LaggedDetector).
 # CLI flag -> task option; only flags the user gives are passed, and the task rejects what it lacks.
 # The time flags pass one number as a float, several ("3.0,6.5") as text the task parses and checks.
 TASK_FLAGS = {
@@ -71,22 +74,13 @@ TASK_FLAGS = {
 }
 
 
-def _value(text: str) -> Any:
-    for convert in (int, float):
-        try:
-            return convert(text)
-        except ValueError:
-            pass
-    return {"true": True, "false": False}.get(text.lower(), text)
-
-
 def _options(pairs: Sequence[str]) -> dict[str, Any]:
     options = {}
     for pair in pairs:
         key, sep, value = pair.partition("=")
         if not sep or not key:
             raise DoremiError(f"option {pair!r} must look like KEY=VALUE, e.g. max_attempts=5")
-        options[key.strip()] = _value(value.strip())
+        options[key.strip()] = parse_value(value.strip())
     return options
 
 
@@ -111,6 +105,12 @@ def _parser() -> argparse.ArgumentParser:
         type=float,
         metavar="S",
         help="wall-clock budget per detector call [s]; overrunning it ends the episode (DetectorError)",
+    )
+    run_cmd.add_argument(
+        "--detector-latency",
+        type=float,
+        metavar="S",
+        help="sim time [s] between the frame the detector is asked about and its answer (default 0)",
     )
     run_cmd.add_argument(
         "--dump-dir", default="out", help="where tree dumps, events.jsonl and record.json go"
@@ -192,7 +192,11 @@ def _parser() -> argparse.ArgumentParser:
     bench.add_argument("grid", help="a registered benchmark, e.g. arm (see: doremi-bt list)")
     bench.add_argument("--out", help="output folder (default out/bench-GRID); re-running resumes")
     bench.add_argument("--tasks", help="comma-separated subset of the grid's tasks")
-    bench.add_argument("--strategies", help="comma-separated strategies (default: the grid's)")
+    bench.add_argument(
+        "--strategies",
+        help="comma-separated strategies, each NAME or NAME:KEY=VALUE[,KEY=VALUE] (its own column), "
+        "e.g. doremi,doremi:confirmations=2 (default: the grid's)",
+    )
     bench.add_argument("--disturbances", help="comma-separated disturbance labels, e.g. 'p=0.2,n=1.0;p=0.0'")
     bench.add_argument("--seeds", type=int, help="seeds (default: the grid's, 4 for arm)")
     bench.add_argument("--episodes", type=int, help="episodes per seed (default: the grid's, 12 for arm)")
@@ -215,10 +219,11 @@ def _run(args: argparse.Namespace) -> int:
     }
     for option in ("knock_at_s", "drop_at_s"):
         if isinstance(task_options.get(option), str):
-            task_options[option] = _value(task_options[option])
+            task_options[option] = parse_value(task_options[option])
     task_options.update(_options(args.task_option))
     positive_seconds("--time-limit", args.time_limit)
     positive_seconds("--detector-timeout", args.detector_timeout)
+    non_negative_seconds("--detector-latency", args.detector_latency)
     check_planner(args.planner, args.model)
     record_to = check_record_target(args.record) if args.record else None
     if args.frames is not None and args.frames < 1:
@@ -226,6 +231,8 @@ def _run(args: argparse.Namespace) -> int:
     frames = args.frames if args.frames is not None else (DEFAULT_FRAMES if record_to else 0)
     out = folder(args.dump_dir, "--dump-dir")
     detector = args.detector
+    if args.detector_latency:
+        detector = f"lagged:{args.detector_latency!r}:{detector}"
     if args.detector_timeout is not None:
         detector = f"timed:{args.detector_timeout!r}:{detector}"
     spec = RunSpec(
@@ -369,14 +376,16 @@ def _csv_list(text: str | None, flag: str) -> list[str] | None:
 
 def _bench(args: argparse.Namespace) -> int:
     grid = BENCHMARKS.get(args.grid)
-    strategies = _csv_list(args.strategies, "--strategies") or list(grid.strategies)
-    for name in strategies:
-        STRATEGIES.get(name)  # an unknown strategy fails before any episode runs
+    strategies = list(grid.strategies)
+    if args.strategies is not None:  # specs, each its own column in the given order
+        strategies = split_strategy_specs(args.strategies)
+        grid = for_strategies(grid, strategies)
     check_planner(args.planner, args.model)
     tasks, disturbances = _csv_list(args.tasks, "--tasks"), _csv_list(args.disturbances, "--disturbances")
     settings = list(iter_settings(grid.settings, tasks, disturbances))
     seeds = args.seeds if args.seeds is not None else grid.seeds
     episodes = args.episodes if args.episodes is not None else grid.episodes
+    # make_jobs checks every strategy and its options before any episode runs
     jobs = make_jobs(settings, strategies, seeds, episodes, args.detector, args.planner, args.model)
     out = folder(args.out if args.out is not None else f"out/bench-{args.grid}", "--out")
     if (out / "episodes.csv").exists():

@@ -52,6 +52,11 @@ def positive_seconds(flag: str, value: float | None) -> None:
         fail(f"{flag} {value!r}: accepted: a finite number of seconds > 0")
 
 
+def non_negative_seconds(flag: str, value: float | None) -> None:
+    if value is not None and not (math.isfinite(value) and value >= 0):
+        fail(f"{flag} {value!r}: accepted: a finite number of seconds >= 0")
+
+
 def folder(text: str, flag: str) -> Path:
     """The output folder ``text``, made now and known to be writable, or a clear error."""
     if not text.strip():

@@ -11,6 +11,13 @@ skill reports it has done so (``SkillLeaf.achieved_facts()``: the pick has grasp
 and checked once more when the skill reports success. Pending on the skill's word rather than on a
 first "Yes" keeps one false positive of a noisy detector from arming the constraint early.
 Constraints the skill ends on purpose (a place releasing its block) stop being watched from then.
+
+A detector may answer late (``RunContext.latency_s``: a VLM at 1 Hz, a cloud model): a verdict
+then carries the time of the frame it judges, at most one query is awaited per step, and a
+condition never acts on a verdict about a frame from before its watch began (the step's start,
+the moment its constraint was achieved, the skill's success for the final check). When the skill
+succeeds, each condition returns SUCCESS once a verdict on a frame from that moment on says its
+constraint holds, so the step (a ``SuccessOnAll`` Parallel) waits for the final answers.
 """
 
 from __future__ import annotations
@@ -53,10 +60,14 @@ class StepMonitor:
         self.skill: SkillLeaf | None = None
         self.context: RunContext | None = None
         self.queries = 0
-        self.last_query_s: float | None = None
+        self.last_query_s: float | None = None  # [s] frame time of the latest query asked
         self.next_due_s: float | None = None  # [s] sim time of the next periodic query
-        self.verdicts: dict[Constraint, Verdict] = {}
-        self.detector_confirmations = 1
+        self.verdicts: dict[Constraint, Verdict] = {}  # the latest answers that have arrived
+        self.verdicts_frame_s: float | None = None  # [s] the frame those answers judge
+        self.detector_confirmations: dict[Constraint, int] = dict.fromkeys(self.constraints, 1)
+        self.latency_s = 0.0
+        # A query asked but not answered yet: (frame time, arrival time, its verdicts).
+        self._in_flight: tuple[float, float, dict[Constraint, Verdict]] | None = None
 
     def bind(self, **kwargs: Any) -> None:
         context = kwargs.get("context")
@@ -72,7 +83,10 @@ class StepMonitor:
         self.context = context
         # A detector that misreads single frames may ask for agreeing "No" answers before a
         # violation counts (``confirmations``, e.g. the bundled VLM's 3).
-        self.detector_confirmations = context.confirmations(self.detector_key)
+        self.detector_confirmations = {
+            c: context.confirmations(self.detector_key, c) for c in self.constraints
+        }
+        self.latency_s = context.latency_s(self.detector_key)
 
     @property
     def now_s(self) -> float:
@@ -80,29 +94,61 @@ class StepMonitor:
             raise DoremiError(f"constraint monitor of {self.step_label!r} was ticked before setup()")
         return self.context.now_s
 
-    def verdict(self, constraint: Constraint, *, final: bool = False) -> Verdict:
-        """The latest verdict on ``constraint``, asking the detector when a period is due.
+    def verdict(
+        self,
+        constraint: Constraint,
+        *,
+        since_s: float | None = None,
+        want_s: float | None = None,
+        periodic: bool = True,
+    ) -> Verdict | None:
+        """The latest verdict on ``constraint`` about a frame from ``since_s`` on (its frame time is
+        ``verdicts_frame_s``), or ``None`` while none has arrived; the detector is asked when a
+        period is due and nothing is in flight.
 
-        ``final`` asks now even between periods (a skill just finished, or just achieved what a
-        constraint states), unless the detector was asked at this very instant. Such extra
-        queries leave the periodic schedule where it was.
+        With ``want_s`` (a skill just finished, or just achieved what a constraint states) it is
+        also asked between periods when neither the arrived answers nor the one in flight judge a
+        frame from ``want_s`` on; the query in flight is then dropped (cancelled, so one at most is
+        awaited), since its older frame cannot answer what is wanted. Such extra queries leave the
+        periodic schedule where it was. ``periodic=False`` (the final check: one frame from the
+        skill's success on is all it needs) asks only for ``want_s``.
         """
+        want_s = since_s if want_s is None else want_s
         now = self.now_s
-        if self.next_due_s is None or now >= self.next_due_s - TIME_EPSILON_S:
+        self._receive(now)
+        due = self.next_due_s is None or now >= self.next_due_s - TIME_EPSILON_S
+        if periodic and due and self._in_flight is None:
             self._query(now)
             start = now if self.next_due_s is None else self.next_due_s
             periods = int((now - start + TIME_EPSILON_S) // self.period_s) + 1
             self.next_due_s = start + periods * self.period_s
-        elif final and self.last_query_s is not None and abs(now - self.last_query_s) > TIME_EPSILON_S:
+        elif want_s is not None and not self._judges_since(want_s) and not self._in_flight_judges(want_s):
             self._query(now)
+        self._receive(now)
+        if not self.verdicts or not self._judges_since(since_s):
+            return None
         return self.verdicts[constraint]
+
+    def _in_flight_judges(self, since_s: float) -> bool:
+        return self._in_flight is not None and self._in_flight[0] >= since_s - TIME_EPSILON_S
+
+    def _judges_since(self, since_s: float | None) -> bool:
+        if since_s is None:
+            return True
+        return self.verdicts_frame_s is not None and self.verdicts_frame_s >= since_s - TIME_EPSILON_S
 
     def _query(self, now: float) -> None:
         assert self.context is not None
         verdicts = self.context.ask(self.constraints, self.detector_key, self.step_label)
         self.queries += 1
         self.last_query_s = now
-        self.verdicts = dict(zip(self.constraints, verdicts, strict=True))
+        self._in_flight = (now, now + self.latency_s, dict(zip(self.constraints, verdicts, strict=True)))
+
+    def _receive(self, now: float) -> None:
+        """Hand over the answers in flight once their arrival time has come."""
+        if self._in_flight is not None and now >= self._in_flight[1] - TIME_EPSILON_S:
+            self.verdicts_frame_s, _, self.verdicts = self._in_flight
+            self._in_flight = None
 
     def __repr__(self) -> str:
         return (
@@ -111,7 +157,8 @@ class StepMonitor:
 
 
 class ConstraintCondition(py_trees.behaviour.Behaviour):  # type: ignore[misc]
-    """RUNNING while its constraint holds, FAILURE (and a recorded violation) when it does not."""
+    """RUNNING while its constraint holds, FAILURE (and a recorded violation) when it does not;
+    SUCCESS once the skill has succeeded and a verdict from then on says the constraint holds."""
 
     def __init__(
         self, constraint: Constraint, monitor: StepMonitor, name: str | None = None, confirmations: int = 1
@@ -128,7 +175,9 @@ class ConstraintCondition(py_trees.behaviour.Behaviour):  # type: ignore[misc]
         self.confirmations = confirmations
         self.violation: Violation | None = None
         self._was_pending = False
-        self._noes: list[float] = []  # [s] times of the consecutive No answers seen
+        self._noes: list[float] = []  # [s] frame times of the consecutive No answers seen
+        self._since_s = 0.0  # [s] the watch began: older frames say nothing about it
+        self._final_since_s: float | None = None  # [s] the skill succeeded: the final check's frames
 
     def setup(self, **kwargs: Any) -> None:
         self.monitor.bind(**kwargs)
@@ -137,6 +186,8 @@ class ConstraintCondition(py_trees.behaviour.Behaviour):  # type: ignore[misc]
         self.violation = None
         self._was_pending = self._pending(self.monitor.skill)
         self._noes = []
+        self._since_s = self.monitor.now_s
+        self._final_since_s = None
 
     def _pending(self, skill: SkillLeaf | None) -> bool:
         """The skill has yet to achieve what this constraint states."""
@@ -146,30 +197,44 @@ class ConstraintCondition(py_trees.behaviour.Behaviour):  # type: ignore[misc]
 
     def update(self) -> Status:
         skill = self.monitor.skill
+        now = self.monitor.now_s
         if skill is not None:
             if skill.status == Status.FAILURE:
                 self.feedback_message = "skill failed by itself"
                 return Status.RUNNING
             if self.fact is not None and self.fact in skill.ended_facts():
                 self.feedback_message = "ended by the skill"
-                return Status.RUNNING
-        final = skill is not None and skill.status == Status.SUCCESS
+                return Status.SUCCESS if skill.status == Status.SUCCESS else Status.RUNNING
         pending = self._pending(skill)
-        # Just achieved: the held verdict predates it, so ask afresh.
-        armed_now = self._was_pending and not pending
+        if self._was_pending and not pending:
+            self._since_s = now  # just achieved: the verdicts so far predate it
         self._was_pending = pending
-        verdict = self.monitor.verdict(self.constraint, final=final or armed_now)
+        if skill is not None and skill.status == Status.SUCCESS and self._final_since_s is None:
+            self._final_since_s = now  # the final check needs a frame from the skill's success on
+        want_s = self._final_since_s if self._final_since_s is not None else self._since_s
+        verdict = self.monitor.verdict(
+            self.constraint, since_s=self._since_s, want_s=want_s, periodic=self._final_since_s is None
+        )
+        if verdict is None:
+            self.feedback_message = f"awaiting a verdict on a frame from {self._since_s:.2f} s on"
+            return Status.RUNNING
+        frame_s = self.monitor.verdicts_frame_s
+        assert frame_s is not None
+        # A verdict about a frame from the skill's success on is the final check: one answer decides.
+        final = self._final_since_s is not None and frame_s >= self._final_since_s - TIME_EPSILON_S
         if verdict.satisfied:
             self._noes = []
+            if self._final_since_s is not None and not final:
+                self.feedback_message = f"awaiting the final verdict (held at {frame_s:.2f} s: {verdict})"
+                return Status.RUNNING
             self.feedback_message = f"holds: {verdict}"
-            return Status.RUNNING
+            return Status.SUCCESS if final else Status.RUNNING
         if pending and not final:
             self.feedback_message = f"pending: {verdict}"
             return Status.RUNNING
-        answered_s = self.monitor.last_query_s
-        if answered_s is not None and answered_s not in self._noes:
-            self._noes.append(answered_s)
-        needed = max(self.confirmations, self.monitor.detector_confirmations)
+        if frame_s not in self._noes:
+            self._noes.append(frame_s)
+        needed = max(self.confirmations, self.monitor.detector_confirmations[self.constraint])
         if len(self._noes) < needed and not final:
             self.feedback_message = f"unconfirmed ({len(self._noes)}/{needed}): {verdict}"
             return Status.RUNNING

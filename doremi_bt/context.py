@@ -19,16 +19,25 @@ SOURCES = ("detector", "oracle")
 
 
 def query_event(
-    source: str, purpose: str, constraints: Sequence[Constraint], verdicts: Sequence[Verdict]
+    source: str,
+    purpose: str,
+    constraints: Sequence[Constraint],
+    verdicts: Sequence[Verdict],
+    latency_s: float = 0.0,
+    now_s: float = 0.0,
 ) -> dict[str, Any]:
-    """The fields of the ``detector_query`` event a context emits for one detector call."""
+    """The fields of the ``detector_query`` event a context emits for one detector call; the
+    event's time is the frame's, and a lagged detector's answers arrive at ``arrives_s``."""
     pairs = list(zip(constraints, verdicts, strict=True))
-    return {
+    fields: dict[str, Any] = {
         "source": source,
         "step": purpose,
         "answers": {c.text: str(v) for c, v in pairs},
         "satisfied": {c.text: v.satisfied for c, v in pairs},
     }
+    if latency_s > 0:
+        fields["arrives_s"] = round(now_s + latency_s, 6)
+    return fields
 
 
 class ReplanRefused(DoremiError):
@@ -58,8 +67,13 @@ class RunContext(Protocol):
         ``detector_query`` event; ``purpose`` names what asked (a step label)."""
         ...
 
-    def confirmations(self, source: str = "detector") -> int:
-        """Consecutive "No" answers that source asks for before a violation counts."""
+    def confirmations(self, source: str = "detector", constraint: Constraint | None = None) -> int:
+        """Consecutive "No" answers that source asks for before a violation counts (of
+        ``constraint``, where the source asks differently per constraint)."""
+        ...
+
+    def latency_s(self, source: str = "detector") -> float:
+        """[s] of sim time before that source's answers about a frame arrive (0: within the tick)."""
         ...
 
     def scene_constraints(self) -> Sequence[Constraint]:
@@ -70,8 +84,68 @@ class RunContext(Protocol):
         """Log an event at the current sim time: ``skill_started``, ``skill_ended``, ``violation``, ..."""
         ...
 
-    def request_replan(self, feedback: Sequence[Feedback], reason: str, recovery: bool = True) -> int:
+    def request_replan(
+        self,
+        feedback: Sequence[Feedback],
+        reason: str,
+        recovery: bool = True,
+        not_before_s: float | None = None,
+    ) -> int:
         """Regenerate the plan from the history and ``feedback``; it is swapped in after this tick.
         Returns the replan's number; raises ``ReplanRefused`` when the budget is spent
-        (``recovery`` replans count against it, routine ones do not)."""
+        (``recovery`` replans count against it, routine ones do not). With ``not_before_s`` later
+        than now, the plan's first node waits until then (lagged answers in the feedback)."""
         ...
+
+
+class ArrivalClock:
+    """A run context that notes when the answers asked through it arrive: the latest
+    ``now + latency_s(source)`` over its ``ask`` calls (``now`` when none was asked).
+
+    A one-shot node decides on its first tick through one of these, and acts on the decision
+    only once ``arrives_s`` has come, as it would with a detector that answers late.
+    """
+
+    def __init__(self, context: RunContext) -> None:
+        self.context = context
+        self.arrives_s = context.now_s
+
+    @property
+    def now_s(self) -> float:
+        return self.context.now_s
+
+    @property
+    def history(self) -> History:
+        return self.context.history
+
+    def has_source(self, source: str) -> bool:
+        return self.context.has_source(source)
+
+    def ask(
+        self, constraints: Sequence[Constraint], source: str = "detector", purpose: str = "(scene)"
+    ) -> list[Verdict]:
+        verdicts = self.context.ask(constraints, source, purpose)
+        if constraints:
+            self.arrives_s = max(self.arrives_s, self.context.now_s + self.context.latency_s(source))
+        return verdicts
+
+    def confirmations(self, source: str = "detector", constraint: Constraint | None = None) -> int:
+        return self.context.confirmations(source, constraint)
+
+    def latency_s(self, source: str = "detector") -> float:
+        return self.context.latency_s(source)
+
+    def scene_constraints(self) -> Sequence[Constraint]:
+        return self.context.scene_constraints()
+
+    def emit(self, kind: str, **fields: Any) -> None:
+        self.context.emit(kind, **fields)
+
+    def request_replan(
+        self,
+        feedback: Sequence[Feedback],
+        reason: str,
+        recovery: bool = True,
+        not_before_s: float | None = None,
+    ) -> int:
+        return self.context.request_replan(feedback, reason, recovery, not_before_s)

@@ -5,7 +5,8 @@ A detector returns one answer per constraint, in order: a probability that it ho
 ``to_verdicts`` normalises both into ``Verdict``s, refusing anything else (a string, NaN, a
 probability outside [0, 1]); numpy's scalars count as the numbers and bools they are.
 ``TimedDetector`` gives each call a time budget, so a detector that hangs ends the episode with
-a ``DetectorError`` instead of stalling it.
+a ``DetectorError`` instead of stalling it. ``LaggedDetector`` states that answers arrive some sim
+time after the frame they judge (a VLM at 1 Hz, a cloud model); the conditions wait for them.
 """
 
 from __future__ import annotations
@@ -59,7 +60,8 @@ class Detector(Protocol):
     """Judges constraints on an observation (an image, a simulator state, ...).
 
     A detector may also carry ``confirmations`` (an int, default 1): how many consecutive "No"
-    answers a constraint condition needs before it calls a violation.
+    answers a constraint condition needs before it calls a violation; and ``latency_s`` (a float,
+    default 0): how much sim time passes between the frame it is asked about and its answer.
     """
 
     def detect(self, observation: Any, constraints: Sequence[Constraint]) -> Sequence[Answer | Verdict]: ...
@@ -129,8 +131,8 @@ def ask_detector(
 
 
 def detector_name(detector: Any) -> str:
-    """The detector's class name, looking through a ``TimedDetector``."""
-    while isinstance(detector, TimedDetector):
+    """The detector's class name, looking through a ``TimedDetector`` or ``LaggedDetector``."""
+    while isinstance(detector, (TimedDetector, LaggedDetector)):
         detector = detector.inner
     return type(detector).__name__
 
@@ -159,6 +161,13 @@ class TimedDetector:
     @property
     def confirmations(self) -> Any:
         return getattr(self.inner, "confirmations", 1)
+
+    @property
+    def latency_s(self) -> Any:
+        return getattr(self.inner, "latency_s", 0.0)
+
+    def confirmations_for(self, constraint: Constraint) -> int:
+        return detector_confirmations(self.inner, constraint)
 
     def _serve(self) -> None:
         while True:
@@ -194,9 +203,61 @@ class TimedDetector:
         return f"TimedDetector({self.inner!r}, timeout_s={self.timeout_s:g})"
 
 
-def detector_confirmations(detector: Detector) -> int:
-    """The consecutive "No" answers a detector asks for before a violation counts (default 1)."""
-    asked = getattr(detector, "confirmations", 1)
+class LaggedDetector:
+    """``inner``, whose answers about a frame arrive ``latency_s`` of sim time after that frame.
+
+    The answers are computed on the frame asked about (what a slow model would say of it); the
+    run context hands them to the tree only ``latency_s`` later (``RunContext.latency_s``), so a
+    condition acts on a verdict that is that old, and a step-end check waits for it.
+    """
+
+    def __init__(self, inner: Detector, latency_s: float) -> None:
+        if isinstance(latency_s, bool) or not isinstance(latency_s, numbers.Real):
+            raise ConfigError(f"detector latency must be a number of seconds >= 0, got {latency_s!r}")
+        if not (math.isfinite(latency_s) and latency_s >= 0):
+            raise ConfigError(f"detector latency must be a finite number of seconds >= 0, got {latency_s!r}")
+        self.inner: Detector = inner
+        self.latency_s: float = float(latency_s)
+
+    @property
+    def confirmations(self) -> Any:
+        return getattr(self.inner, "confirmations", 1)
+
+    def confirmations_for(self, constraint: Constraint) -> int:
+        return detector_confirmations(self.inner, constraint)
+
+    def detect(self, observation: Any, constraints: Sequence[Constraint]) -> Any:
+        return self.inner.detect(observation, constraints)
+
+    def __repr__(self) -> str:
+        return f"LaggedDetector({self.inner!r}, latency_s={self.latency_s:g})"
+
+
+def detector_latency(detector: Detector) -> float:
+    """[s] of sim time between the frame a detector is asked about and its answer (default 0)."""
+    latency = getattr(detector, "latency_s", 0.0)
+    if isinstance(latency, np.floating | np.integer):
+        latency = float(latency)
+    if (
+        isinstance(latency, bool)
+        or not isinstance(latency, int | float)
+        or not (math.isfinite(latency) and latency >= 0)
+    ):
+        raise DetectorError(
+            f"detector {type(detector).__name__} states latency_s={latency!r}; accepted: a finite number "
+            f"of seconds >= 0"
+        )
+    return float(latency)
+
+
+def detector_confirmations(detector: Detector, constraint: Constraint | None = None) -> int:
+    """The consecutive "No" answers a detector asks for before a violation counts (default 1);
+    for ``constraint``, its ``confirmations_for(constraint)`` where it has one (a fused detector:
+    the suction cup needs one answer where the VLM beside it needs three)."""
+    per_constraint = getattr(detector, "confirmations_for", None)
+    asked = per_constraint(constraint) if constraint is not None and callable(per_constraint) else None
+    if asked is None:
+        asked = getattr(detector, "confirmations", 1)
     if isinstance(asked, np.integer):
         asked = int(asked)
     if not (isinstance(asked, int) and not isinstance(asked, bool) and asked >= 1):

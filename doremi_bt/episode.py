@@ -16,13 +16,14 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, NoReturn
 
+import py_trees
 from py_trees.behaviour import Behaviour
 from py_trees.common import Status
 
 from doremi_bt import defaults
 from doremi_bt.clock import TIME_EPSILON_S, Clock, SimClock
 from doremi_bt.context import SOURCES, ReplanRefused, query_event
-from doremi_bt.detector import Detector, Verdict, ask_detector, detector_confirmations
+from doremi_bt.detector import Detector, Verdict, ask_detector, detector_confirmations, detector_latency
 from doremi_bt.errors import ConfigError, DoremiError
 from doremi_bt.events import EventLog
 from doremi_bt.history import History, Violation
@@ -30,6 +31,7 @@ from doremi_bt.no_progress import NoProgressGuard
 from doremi_bt.plan import Constraint, Feedback, Step, render_action, render_plan
 from doremi_bt.planner import Planner, rollout
 from doremi_bt.record import EpisodeRecord, RecordBuilder
+from doremi_bt.replan import AwaitAnswers
 from doremi_bt.skill import SkillLeaf
 from doremi_bt.strategy import Strategy, step_label
 from doremi_bt.tree import STATUS_LETTER, EpisodeTree, pre_order
@@ -248,10 +250,15 @@ class Episode:
     def has_source(self, source: str) -> bool:
         return self._source(source, required=False) is not None
 
-    def confirmations(self, source: str = "detector") -> int:
+    def confirmations(self, source: str = "detector", constraint: Constraint | None = None) -> int:
         detector = self._source(source)
         assert detector is not None
-        return detector_confirmations(detector)
+        return detector_confirmations(detector, constraint)
+
+    def latency_s(self, source: str = "detector") -> float:
+        detector = self._source(source)
+        assert detector is not None
+        return detector_latency(detector)
 
     def ask(
         self, constraints: Sequence[Constraint], source: str = "detector", purpose: str = "(scene)"
@@ -263,13 +270,20 @@ class Episode:
             return []
         now = self.clock.now_s
         verdicts = ask_detector(detector, self.world.observe(), constraints, purpose, now)
-        self.emit("detector_query", **query_event(source, purpose, constraints, verdicts))
+        fields = query_event(source, purpose, constraints, verdicts, detector_latency(detector), now)
+        self.emit("detector_query", **fields)
         return verdicts
 
     def scene_constraints(self) -> Sequence[Constraint]:
         return self.world.describable_constraints()
 
-    def request_replan(self, feedback: Sequence[Feedback], reason: str, recovery: bool = True) -> int:
+    def request_replan(
+        self,
+        feedback: Sequence[Feedback],
+        reason: str,
+        recovery: bool = True,
+        not_before_s: float | None = None,
+    ) -> int:
         assert self.tree is not None
         given = tuple(feedback)
         if recovery and self.recoveries >= self.limits.max_replans:
@@ -286,7 +300,7 @@ class Episode:
         steps = self._plan(feedback)
         number = self.replans + 1
         start = len(self.history) + 1
-        self.tree.request_plan(self._compile(steps, start), f"replan-{number}")
+        self.tree.request_plan(self._compile(steps, start, not_before_s), f"replan-{number}")
         self.emit(
             "replan",
             number=number,
@@ -376,13 +390,22 @@ class Episode:
         history = tuple(self.history)
         return rollout(self.planner, self.task, history, feedback, self.limits.max_plan_steps)
 
-    def _compile(self, steps: Sequence[Step], start: int) -> Behaviour:
-        """The plan subtree; its steps' constraints are watched in the world until each is done."""
+    def _compile(self, steps: Sequence[Step], start: int, not_before_s: float | None = None) -> Behaviour:
+        """The plan subtree; its steps' constraints are watched in the world until each is done.
+        With ``not_before_s`` later than now it first waits until then (``AwaitAnswers``)."""
         skills = self.strategy.skills
         self._plan_ahead = {step_label(s, i, skills): s for i, s in enumerate(steps, start=start)}
         self._done_labels = set()
         self.history.expect(self._plan_ahead)
-        return self.strategy.plan_tree(steps, start_index=start)
+        plan = self.strategy.plan_tree(steps, start_index=start)
+        if not_before_s is not None and not_before_s > self.clock.now_s + TIME_EPSILON_S:
+            if not isinstance(plan, py_trees.composites.Sequence) or not plan.memory:
+                raise DoremiError(
+                    f"strategy {self.strategy.name!r} built a plan that is not a Sequence with memory; "
+                    f"a lagged detector's wait cannot go first in it"
+                )
+            plan.insert_child(AwaitAnswers(not_before_s), 0)
+        return plan
 
     def _succeed(self) -> None:
         """The plan has finished: with a goal check, the goal must hold now and go on holding for

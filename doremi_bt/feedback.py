@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Mapping, Sequence
 
-from doremi_bt.facts import Fact, as_clause, negate_sentence
+from doremi_bt.facts import as_clause, negate_sentence
 from doremi_bt.plan import Constraint, Feedback
 
 
@@ -29,12 +29,9 @@ def violation_feedback(violated: Sequence[str], latest: Mapping[str, bool]) -> F
     return _joined(clauses)
 
 
-def step_failure_feedback(
-    label: str, sensed: Iterable[Fact], seen: Iterable[tuple[Constraint, bool]]
-) -> Feedback:
-    """A step that failed by itself: which one, what the robot's own sensors state, and what the
-    detector sees of its other constraints now (the sensors first: they are the surer)."""
-    clauses = [f"{label} did not succeed", *sorted(fact.sentence() for fact in sensed)]
+def step_failure_feedback(label: str, seen: Iterable[tuple[Constraint, bool]]) -> Feedback:
+    """A step that failed by itself: which one, and what the detector sees of its constraints now."""
+    clauses = [f"{label} did not succeed"]
     clauses += [state_clause(constraint.text, held) for constraint, held in seen]
     feedback = _joined(clauses)
     assert feedback is not None  # the label is always there

@@ -25,7 +25,14 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
-from doremi_bt.detector import Detector, Verdict, detector_confirmations, detector_name, to_verdicts
+from doremi_bt.detector import (
+    Detector,
+    Verdict,
+    detector_confirmations,
+    detector_latency,
+    detector_name,
+    to_verdicts,
+)
 from doremi_bt.errors import ConfigError, DetectorError
 from doremi_bt.facts import parse_fact
 from doremi_bt.plan import Constraint
@@ -58,10 +65,12 @@ class AllOf:
     def confirmations(self) -> int:
         return max(detector_confirmations(member) for member in self.members)
 
+    @property
+    def latency_s(self) -> float:
+        return max(detector_latency(member) for member in self.members)
+
     def detect(self, observation: Any, constraints: Sequence[Constraint]) -> list[Verdict]:
-        answers = [
-            _ask(member, observation, constraints, detector_name(member)) for member in self.members
-        ]
+        answers = [_ask(member, observation, constraints, detector_name(member)) for member in self.members]
         combined = []
         for verdicts in zip(*answers, strict=True):
             probabilities = [v.probability for v in verdicts]
@@ -81,8 +90,10 @@ class FusedDetector:
 
     One ``detect`` call asks each routed detector at most once (with its share of the batch, in
     the batch's order) and answers in the batch's order. A constraint with no route and no
-    default is a ``DetectorError`` naming the accepted keys. ``confirmations`` is the largest of
-    the members'.
+    default is a ``DetectorError`` naming the accepted keys. A constraint needs as many
+    consecutive "No" answers as the detector it is routed to asks for (``confirmations_for``);
+    ``confirmations`` is the largest of the members'. The batch's answers arrive with the slowest
+    member's (``latency_s``, the largest).
     """
 
     def __init__(self, routes: Mapping[str, Detector], default: Detector | None = None) -> None:
@@ -102,6 +113,16 @@ class FusedDetector:
     @property
     def confirmations(self) -> int:
         return max(detector_confirmations(member) for member in self.members())
+
+    def confirmations_for(self, constraint: Constraint) -> int:
+        key = self._route(constraint)
+        member = self.default if key == DEFAULT_KEY else self.routes[key]
+        assert member is not None  # _route gives "*" only with a default
+        return detector_confirmations(member, constraint)
+
+    @property
+    def latency_s(self) -> float:
+        return max(detector_latency(member) for member in self.members())
 
     def _route(self, constraint: Constraint) -> str:
         key = route_key(constraint)

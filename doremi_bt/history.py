@@ -9,7 +9,6 @@ from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from doremi_bt.facts import Fact, parse_fact
 from doremi_bt.plan import Feedback, Step
 from doremi_bt.planner import ExecutedStep, Outcome
 
@@ -31,7 +30,6 @@ class History:
         self.labels: list[str] = []  # the step label of each entry of ``steps``
         self.messages: list[str] = []  # what each entry's skill said when it failed
         self.violations: list[Violation] = []
-        self.sensed_at_failure: frozenset[Fact] = frozenset()  # from the last failed skill
         self.last_message = ""  # what the last skill that ended said (a failure's cause)
         self._planned: dict[str, Step] = {}
         self._reported = 0  # violations already given to the planner
@@ -56,8 +54,6 @@ class History:
             outcome = event["outcome"]
             self.last_message = str(event.get("message", ""))
             self._set_outcome(str(event["step"]), outcome, self.last_message if outcome == "failed" else "")
-            sensed = (parse_fact(s) for s in event.get("sensed", ()))
-            self.sensed_at_failure = frozenset(f for f in sensed if f is not None)
         elif kind == "violation":
             self.violations.append(
                 Violation(str(event["constraint"]), float(event["t_s"]), str(event["step"]))

@@ -96,6 +96,7 @@ class SkillSets:
 
     def __init__(self) -> None:
         self._added: dict[str, list[Any]] = {}
+        self._installed: dict[str, list[Any]] = {}  # the entry points, read once per task
 
     def register(self, task: str, skills: Any) -> None:
         """Add ``skills`` (a SkillRegistry, a leaf class or a list of them) to task ``task``."""
@@ -107,8 +108,11 @@ class SkillSets:
 
     def for_task(self, task: str) -> list[Any]:
         """Everything added to ``task``: installed entry points first (by name), then ``register``."""
-        installed = sorted(entry_points(group=self.group, name=task), key=lambda point: point.value)
-        return [load_entry_point(point.value) for point in installed] + list(self._added.get(task, ()))
+        if task not in self._installed:
+            # Scanning the installed distributions costs milliseconds, and every episode asks.
+            points = sorted(entry_points(group=self.group, name=task), key=lambda point: point.value)
+            self._installed[task] = [load_entry_point(point.value) for point in points]
+        return list(self._installed[task]) + list(self._added.get(task, ()))
 
     def __repr__(self) -> str:
         return f"SkillSets({self.group!r})"

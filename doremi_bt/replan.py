@@ -1,5 +1,9 @@
 """Replanning nodes: they build the planner's feedback from the run context's history and ask it
-for a regenerated plan, which is swapped in after the current tick."""
+for a regenerated plan, which is swapped in after the current tick.
+
+Feedback asked of a lagged detector (``RunContext.latency_s``) is about the frame of the tick the
+node decided on; the new plan then starts with ``AwaitAnswers``, so the robot acts on it only
+once those answers would have arrived."""
 
 from __future__ import annotations
 
@@ -9,9 +13,8 @@ import py_trees
 from py_trees.common import Status
 
 from doremi_bt.clock import TIME_EPSILON_S, Clock
-from doremi_bt.context import SOURCES, ReplanRefused, RunContext
+from doremi_bt.context import SOURCES, ArrivalClock, ReplanRefused, RunContext
 from doremi_bt.errors import ConfigError, DoremiError
-from doremi_bt.facts import parse_fact
 from doremi_bt.feedback import (
     scene_feedback,
     step_failure_feedback,
@@ -38,10 +41,15 @@ class ContextNode(py_trees.behaviour.Behaviour):  # type: ignore[misc]
             raise DoremiError(f"{self.name!r} needs a run context: set the tree up with setup(context=...)")
         return self.context
 
-    def replan(self, feedback: list[Feedback], reason: str, recovery: bool) -> Status:
-        """Ask for a new plan: RUNNING while it is swapped in, FAILURE when it is refused."""
+    def replan(
+        self, feedback: list[Feedback], reason: str, recovery: bool, not_before_s: float | None = None
+    ) -> Status:
+        """Ask for a new plan: RUNNING while it is swapped in, FAILURE when it is refused; with
+        ``not_before_s`` the plan waits until then (the feedback's answers arrive)."""
         try:
-            number = self.run_context().request_replan(feedback, reason, recovery=recovery)
+            number = self.run_context().request_replan(
+                feedback, reason, recovery=recovery, not_before_s=not_before_s
+            )
         except ReplanRefused as refusal:
             self.feedback_message = str(refusal)
             return Status.FAILURE
@@ -60,18 +68,17 @@ def describe_scene(context: RunContext, source: str) -> Feedback | None:
 
 
 def failed_step_feedback(context: RunContext) -> Feedback:
-    """Feedback on the step that failed by itself: the robot's own sensors where they speak, the
-    detector on the step's other constraints."""
+    """Feedback on the step that failed by itself: which one, and what the detector sees now of
+    its constraints. Only the run's detector speaks here, so the suction cup's state reaches the
+    planner only where the detector routes "holding" to it (``--detector holding=suction,*=vlm``)."""
     history = context.history
-    sensed = {fact.positive(): fact for fact in history.sensed_at_failure}
     last = history.last
-    constraints = last.step.constraints if last is not None else ()
-    unsensed = [c for c in constraints if _positive(c.text) not in sensed]
+    constraints = list(last.step.constraints) if last is not None else []
     seen: list[tuple[Constraint, bool]] = []
-    if unsensed and context.has_source("detector"):
-        verdicts = context.ask(unsensed)
-        seen = [(c, v.satisfied) for c, v in zip(unsensed, verdicts, strict=True)]
-    return step_failure_feedback(history.last_label or "(no step)", sensed.values(), seen)
+    if constraints and context.has_source("detector"):
+        verdicts = context.ask(constraints, "detector", "failed step")
+        seen = [(c, v.satisfied) for c, v in zip(constraints, verdicts, strict=True)]
+    return step_failure_feedback(history.last_label or "(no step)", seen)
 
 
 def interrupted_step_feedback(context: RunContext) -> Feedback | None:
@@ -83,11 +90,6 @@ def interrupted_step_feedback(context: RunContext) -> Feedback | None:
     constraints = list(last.step.constraints)
     verdicts = context.ask(constraints, "detector", "interrupted step")
     return step_state_feedback((c, v.satisfied) for c, v in zip(constraints, verdicts, strict=True))
-
-
-def _positive(sentence: str) -> Any:
-    fact = parse_fact(sentence)
-    return fact.positive() if fact is not None else None
 
 
 class Replan(ContextNode):
@@ -106,7 +108,7 @@ class Replan(ContextNode):
         self.source = source
 
     def update(self) -> Status:
-        context = self.run_context()
+        context = ArrivalClock(self.run_context())
         history = context.history
         violated = [v.constraint for v in history.unreported_violations()]
         found = violation_feedback(violated, history.latest_verdicts) if violated else None
@@ -125,7 +127,7 @@ class Replan(ContextNode):
                 feedback.append(interrupted)
         if scene is not None:
             feedback.append(scene)
-        return self.replan(feedback, reason, recovery=reason != "periodic")
+        return self.replan(feedback, reason, recovery=reason != "periodic", not_before_s=context.arrives_s)
 
 
 class ReplanAfterStep(ContextNode):
@@ -149,7 +151,7 @@ class ReplanAfterStep(ContextNode):
         self.skill = skill
 
     def update(self) -> Status:
-        context = self.run_context()
+        context = ArrivalClock(self.run_context())
         # Success is judged on what should hold after the step; the feedback states every
         # constraint, those the skill ended on purpose too (a place: whether the hold is gone).
         expected = expected_after(self.constraints, self.skill)
@@ -161,7 +163,7 @@ class ReplanAfterStep(ContextNode):
             feedback.append(scene)
         failed = any(not held for c, held in checked if c in expected)
         reason = "step end: success check failed" if failed else "step end"
-        status = self.replan(feedback, reason, recovery=failed)
+        status = self.replan(feedback, reason, recovery=failed, not_before_s=context.arrives_s)
         if status == Status.RUNNING:
             self.feedback_message = "replanning after the step"
         return status
@@ -191,4 +193,20 @@ class ReplanTimer(py_trees.behaviour.Behaviour):  # type: ignore[misc]
         if self.clock.now_s - self.started_s >= self.period_s - TIME_EPSILON_S:
             self.feedback_message = "time to replan"
             return Status.FAILURE
+        return Status.RUNNING
+
+
+class AwaitAnswers(ContextNode):
+    """RUNNING until ``until_s`` of sim time, then SUCCESS: a plan's first node while the detector
+    answers that its feedback came from are still on their way."""
+
+    def __init__(self, until_s: float, name: str | None = None) -> None:
+        super().__init__(name or f"Await the detector's answers until {until_s:.2f} s")
+        self.until_s = until_s
+
+    def update(self) -> Status:
+        if self.run_context().now_s >= self.until_s - TIME_EPSILON_S:
+            self.feedback_message = "answers arrived"
+            return Status.SUCCESS
+        self.feedback_message = f"awaiting answers until {self.until_s:.2f} s"
         return Status.RUNNING

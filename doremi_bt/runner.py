@@ -21,7 +21,7 @@ import py_trees
 from py_trees.common import Status
 
 from doremi_bt import defaults
-from doremi_bt.detector import ConfusionRates, Detector, NoisyDetector, TimedDetector
+from doremi_bt.detector import ConfusionRates, Detector, LaggedDetector, NoisyDetector, TimedDetector
 from doremi_bt.dumps import clear_run_files, write_tree_dumps
 from doremi_bt.episode import Episode, EpisodeLimits, EpisodeRecord
 from doremi_bt.errors import ConfigError, DoremiError
@@ -34,6 +34,7 @@ from doremi_bt.streams import EpisodeStreams
 from doremi_bt.task import Task
 from doremi_bt.tree import EpisodeTree
 from doremi_bt.world import World
+from doremi_bt.world_cache import WorldCache
 
 
 @dataclass(frozen=True)
@@ -99,6 +100,22 @@ def make_detector(spec: str, task: Task, world: World, rng: np.random.Generator)
     return detector
 
 
+def make_lagged_detector(argument: str, task: Any, world: Any, rng: Any) -> LaggedDetector:
+    """The ``lagged`` detector: ``"S:SPEC"``, the detector ``SPEC`` whose answers arrive S s of sim
+    time after the frame they judge, e.g. ``--detector lagged:1:oracle`` (``--detector-latency 1``)."""
+    seconds, sep, inner_spec = argument.partition(":")
+    try:
+        latency_s = float(seconds)
+    except ValueError:
+        latency_s = math.nan
+    if not sep or not inner_spec.strip() or not (math.isfinite(latency_s) and latency_s >= 0):
+        raise ConfigError(
+            f"detector 'lagged:{argument}' must look like 'lagged:SECONDS:DETECTOR' with SECONDS >= 0, "
+            f"e.g. 'lagged:0.5:oracle'"
+        )
+    return LaggedDetector(make_detector(inner_spec, task, world, rng), latency_s)
+
+
 def make_timed_detector(argument: str, task: Any, world: Any, rng: Any) -> TimedDetector:
     """The ``timed`` detector: ``"S:SPEC"``, the detector ``SPEC`` with a budget of S s per call,
     e.g. ``--detector timed:2:vlm``."""
@@ -159,14 +176,20 @@ class TreeDumper:
         self.count += 1
 
 
-def build_episode(spec: RunSpec, events: EventLog | None = None) -> tuple[Episode, Task]:
-    """Resolve the spec's names and return an un-built episode and its task."""
+def build_episode(
+    spec: RunSpec, events: EventLog | None = None, worlds: WorldCache | None = None
+) -> tuple[Episode, Task]:
+    """Resolve the spec's names and return an un-built episode and its task. With ``worlds``, the
+    world comes from that cache (a kept one, reset) and stays there: the caller must not close it."""
     task = make_task(spec.task, spec.task_options)
     strategy_cls = STRATEGIES.get(spec.strategy)
     strategy = strategy_cls(task.skills, detector_period_s=spec.detector_period_s, **spec.strategy_options)
     streams = EpisodeStreams.from_seed(spec.seed)
     planner = make_planner(spec.planner, task, spec.planner_model, streams.planner)
-    world = task.make_world(streams.world, gui=spec.gui)
+    if worlds is None:
+        world, kept = task.make_world(streams.world, gui=spec.gui), False
+    else:
+        world, kept = worlds.world(task, streams.world, gui=spec.gui)
     try:
         detector = make_detector(spec.detector, task, world, streams.detector)
         limits = EpisodeLimits(
@@ -175,7 +198,8 @@ def build_episode(spec: RunSpec, events: EventLog | None = None) -> tuple[Episod
             settle_s=task.settle_s,
         )
     except DoremiError:
-        world.close()
+        if not kept:
+            world.close()
         raise
     episode = Episode(
         task=task.instruction,
@@ -194,8 +218,11 @@ def build_episode(spec: RunSpec, events: EventLog | None = None) -> tuple[Episod
     return episode, task
 
 
-def run(spec: RunSpec) -> EpisodeRecord:
+def run(spec: RunSpec, worlds: WorldCache | None = None) -> EpisodeRecord:
     """Run one episode. Errors in setting it up raise; errors during it end it with a reason.
+
+    ``worlds``: a cache to take the world from and leave it in for the next episode (reset, not
+    rebuilt: the same record as a fresh world's); a world whose episode raised is closed.
 
     Whatever ends the episode, ``record.json`` and ``events.jsonl`` hold it to the end, with an
     ``episode_end`` event and a failure reason: the project's errors (a planner's, a
@@ -204,12 +231,21 @@ def run(spec: RunSpec) -> EpisodeRecord:
     the traceback), and then goes on up, so a Ctrl-C still stops the run and a bug is not hidden.
     """
     out = Path(spec.dump_dir) if spec.dump_dir is not None else None
-    episode, _ = build_episode(spec)
+    episode, _ = build_episode(spec, worlds=worlds)
+    world, raised = episode.world, False
+
+    def release() -> None:  # a world the cache keeps stays open, unless its episode raised
+        if worlds is None or not worlds.holds(world):
+            world.close()
+        elif raised:
+            worlds.discard(world)
+
     # Opened only once the setup succeeded: a bad spec must not empty an earlier run's log.
     try:
-        events = episode.events = _event_log(spec, out, episode.world)
+        events = episode.events = _event_log(spec, out, world)
     except DoremiError:
-        episode.world.close()
+        raised = True
+        release()
         raise
     dumper = TreeDumper(out, spec.images, lambda: episode.now_s) if out is not None else None
     try:
@@ -227,10 +263,11 @@ def run(spec: RunSpec) -> EpisodeRecord:
             dumper(tree, "end")
         return record
     except BaseException as error:
+        raised = True
         _record_abnormal_end(episode, error)
         raise
     finally:
-        episode.world.close()
+        release()
         events.close()
         if out is not None:
             (out / "record.json").write_text(json.dumps(episode.finalise().to_dict(), indent=2) + "\n")

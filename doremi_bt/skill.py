@@ -77,14 +77,12 @@ class SkillLeaf(py_trees.behaviour.Behaviour):  # type: ignore[misc]
             self.context.emit("skill_ended", **self._ending(new_status))
 
     def _ending(self, new_status: Status) -> dict[str, Any]:
-        """The ``skill_ended`` event: the outcome, the skill's message, and on a failure what the
-        robot's own sensors state (the replan's feedback gives those)."""
+        """The ``skill_ended`` event: the outcome and the skill's message. What the robot's state
+        is after a failure is the detector's to say (the replan asks it), not the skill's."""
         outcome = OUTCOMES.get(new_status, "aborted")
         fields: dict[str, Any] = {"step": self.step_label, "skill": self.skill, "outcome": outcome}
         if self.feedback_message:
             fields["message"] = self.feedback_message
-        if outcome == "failed":
-            fields["sensed"] = sorted(fact.sentence() for fact in self.sensed_facts())
         return fields
 
     # -- authoring hooks ----------------------------------------------------------------------
@@ -108,11 +106,6 @@ class SkillLeaf(py_trees.behaviour.Behaviour):  # type: ignore[misc]
 
     def ended_facts(self) -> frozenset[Fact]:
         """Facts this skill has deliberately ended so far (a place releases what it held)."""
-        return frozenset()
-
-    def sensed_facts(self) -> frozenset[Fact]:
-        """Facts the robot's own sensors state now (a suction cup holding nothing). When the skill
-        fails, the replan's feedback gives these in place of the detector's view of them."""
         return frozenset()
 
     @property

@@ -42,8 +42,10 @@ def monitored_skill(
 ) -> Behaviour:
     """The DoReMi step: a Parallel ticking the skill beside one condition per constraint.
 
-    It succeeds when the skill does and fails as soon as any condition fails, which stops the
-    skill with INVALID. ``synchronise=False`` keeps every child ticked on every tick.
+    It fails as soon as any condition fails, which stops the skill with INVALID, and succeeds when
+    the skill has succeeded and every condition's final check has (``SuccessOnAll``: a condition
+    returns SUCCESS only then, so until then every child is ticked on every tick). With a lagged
+    detector the step waits there for verdicts on frames from the skill's success on.
     """
     skill = skill_leaf(step, index, skills)
     if not step.constraints:
@@ -53,7 +55,7 @@ def monitored_skill(
     conditions = [ConstraintCondition(c, monitor, confirmations=confirmations) for c in step.constraints]
     return py_trees.composites.Parallel(
         name=skill.step_label,
-        policy=ParallelPolicy.SuccessOnSelected(children=[skill], synchronise=False),
+        policy=ParallelPolicy.SuccessOnAll(synchronise=True),
         children=[skill, *conditions],
     )
 

@@ -20,7 +20,7 @@ from py_trees.common import Status
 from doremi_bt.clock import TIME_EPSILON_S, ManualClock, SimClock
 from doremi_bt.condition import ConstraintCondition
 from doremi_bt.context import ReplanRefused, query_event
-from doremi_bt.detector import Verdict, ask_detector, detector_confirmations
+from doremi_bt.detector import Verdict, ask_detector, detector_confirmations, detector_latency
 from doremi_bt.episode import Episode, EpisodeLimits
 from doremi_bt.errors import ConfigError, DetectorError
 from doremi_bt.history import History
@@ -164,11 +164,17 @@ class BareContext:
             return []
         observation = self.world.observe() if self.world is not None else TimeOnly(self.now_s)
         verdicts = ask_detector(detector, observation, constraints, purpose, self.now_s)
-        self.emit("detector_query", **query_event(source, purpose, constraints, verdicts))
+        latency = detector_latency(detector)
+        self.emit(
+            "detector_query", **query_event(source, purpose, constraints, verdicts, latency, self.now_s)
+        )
         return verdicts
 
-    def confirmations(self, source: str = "detector") -> int:
-        return detector_confirmations(self._detector(source))
+    def confirmations(self, source: str = "detector", constraint: Constraint | None = None) -> int:
+        return detector_confirmations(self._detector(source), constraint)
+
+    def latency_s(self, source: str = "detector") -> float:
+        return detector_latency(self._detector(source))
 
     def _detector(self, source: str) -> Any:
         detector = self.detectors.get(source)
@@ -187,7 +193,13 @@ class BareContext:
         self._history.observe(event)
         self.events.append(event)
 
-    def request_replan(self, feedback: Sequence[Feedback], reason: str, recovery: bool = True) -> int:
+    def request_replan(
+        self,
+        feedback: Sequence[Feedback],
+        reason: str,
+        recovery: bool = True,
+        not_before_s: float | None = None,
+    ) -> int:
         if recovery and sum(1 for _, _, r in self.replans if r) >= self.max_replans:
             raise ReplanRefused(f"replanning budget of {self.max_replans} replans exhausted ({reason})")
         self.replans.append((tuple(feedback), reason, recovery))

@@ -73,6 +73,8 @@ CAMERA_EYE_M = (1.00, 0.0, 0.80)  # [m]
 CAMERA_TARGET_M = (0.50, 0.0, 0.03)  # [m]
 CAMERA_FOV_DEG = 46.0
 CAMERA_SIZE_PX = 128  # [px] the detector camera's default size: a 4 cm block spans ~8 px
+MOTION_TIME_SCALE_MIN = 0.25  # accepted range of ArmWorldConfig.motion_time_scale
+MOTION_TIME_SCALE_MAX = 4.0
 
 
 @dataclass(frozen=True)
@@ -87,6 +89,10 @@ class ArmWorldConfig:
     gui: bool = False  # pybullet GUI instead of DIRECT
     control_dt_s: float = 0.05  # [s] control period, a multiple of 1/240 s
     fixture: bool = True  # place the fixture plate on the table
+    # Stretches every planned arm segment (descents, lifts, transfers) by this factor, in
+    # [MOTION_TIME_SCALE_MIN, MOTION_TIME_SCALE_MAX]; 1 is the speed limits of robots.motions. The
+    # tasks' ``timing="paper"`` sets it so that undisturbed episodes take the paper's times.
+    motion_time_scale: float = 1.0
 
     def __post_init__(self) -> None:
         colors = tuple(self.block_colors)
@@ -114,6 +120,16 @@ class ArmWorldConfig:
             )
         if self.ik not in IK_BACKENDS:
             raise ConfigError(f"ik={self.ik!r} unknown; accepted: {list(IK_BACKENDS)}")
+        scale = self.motion_time_scale
+        if (
+            isinstance(scale, bool)
+            or not isinstance(scale, int | float)
+            or not (MOTION_TIME_SCALE_MIN <= scale <= MOTION_TIME_SCALE_MAX)
+        ):
+            raise ConfigError(
+                f"motion_time_scale={scale!r} out of range; accepted: a number in "
+                f"[{MOTION_TIME_SCALE_MIN:g}, {MOTION_TIME_SCALE_MAX:g}] (1 = the motions' speed limits)"
+            )
         substeps = self.control_dt_s * PHYSICS_HZ
         if not (0.0 < self.control_dt_s <= 1.0 and abs(substeps - round(substeps)) < 1e-6):
             raise ConfigError(

@@ -100,6 +100,8 @@ class ArmWorld(PybulletWorld[_ArmStreams]):
         self._assets = ur5_assets()
         super().__init__(self.config.gui)
         self._block_names: tuple[str, ...] = tuple(f"{c} block" for c in self.config.block_colors)
+        self._object_names = self._block_names + ((FIXTURE_NAME,) if self.config.fixture else ())
+        self._known = frozenset(self._object_names)
         self._scene = ArmScene()
         self._camera = CameraView(
             CAMERA_EYE_M, CAMERA_TARGET_M, CAMERA_FOV_DEG, 0.05, 5.0, self.config.camera_size_px
@@ -111,17 +113,30 @@ class ArmWorld(PybulletWorld[_ArmStreams]):
         self.disturbances: list[Disturbance] = []
         self._sub_count = 0  # physics steps since reset
         self._step_index = 0  # control steps since reset
-        self._tool_pose: Pose | None = None  # measured once per physics state (several askers a tick)
+        self._changed()  # nothing measured or rendered before survives a reset
         self._suction = SuctionCup(self._cid, self._scene)
         self._knocks: list[Knock] = []
         self._drops: list[float] = []  # [s] scripted drop times
         self._q_target = HOME_Q.copy()
         self._qd_target = np.zeros(6)
 
+    def _changed(self) -> None:
+        """The physics state changed (a sub-step, a teleport, a reset): forget what was measured
+        and rendered of the old one. Between changes, poses are read and the camera rendered once
+        however many ask (the tree's conditions, the ground truth, the detector, the frame log)."""
+        self._tool_pose: Pose | None = None
+        self._poses: dict[str, Pose] = {}
+        self._rgb: np.ndarray | None = None  # read-only: shared by every asker of this state
+
     # ------------------------------------------------------------------ lifecycle
     def __repr__(self) -> str:
         state = f"t={self.time_s:.2f} s, holding={self._suction.held!r}" if self._is_reset else "not reset"
         return f"ArmWorld(blocks={list(self._block_names)}, ik={self.config.ik!r}, {state})"
+
+    def close(self) -> None:
+        """Disconnect (idempotent); nothing measured before answers for a closed world."""
+        super().close()
+        self._changed()
 
     @property
     def control_dt_s(self) -> float:
@@ -140,9 +155,15 @@ class ArmWorld(PybulletWorld[_ArmStreams]):
             self._start_episode()
 
     def describable_constraints(self) -> tuple[Constraint, ...]:
-        """None: the arm's Inner Monologue gets no scene description today (stating some would
-        change what the strategies do on the arm tasks)."""
-        return ()
+        """What a scene description states of each block (Inner Monologue's "Scene: ..."): whether
+        it is held, on which other block, in the fixture, on the table; a detector answers each."""
+        blocks = self._block_names
+        sentences = [f"The robot is holding {b}" for b in blocks]
+        sentences += [f"The {a} is on the {b}" for a in blocks for b in blocks if a != b]
+        if self.config.fixture:
+            sentences += [f"The {b} is in the {FIXTURE_NAME}" for b in blocks]
+        sentences += [f"The {b} is on the table" for b in blocks]
+        return tuple(Constraint(s) for s in sentences)
 
     # ------------------------------------------------------------------ stepping
     @property
@@ -198,9 +219,9 @@ class ArmWorld(PybulletWorld[_ArmStreams]):
                 fire_knock(self, self._knocks.pop(0), streams.knocks)
             p.stepSimulation(physicsClientId=cid)
             self._sub_count += 1
+            self._changed()  # a knock due mid-step reads the poses of this sub-step
             if self._suction.on and self._suction.held is None:
                 self._suction.try_attach()
-        self._tool_pose = None  # after the sub-steps: nothing measured mid-step outlives them
         self._step_index += 1
 
     # ------------------------------------------------------------------ arm
@@ -233,7 +254,7 @@ class ArmWorld(PybulletWorld[_ArmStreams]):
         q = np.clip(q, self.ik.lower, self.ik.upper)
         for j, value in zip(self._scene.joints, q, strict=True):
             p.resetJointState(self._scene.robot, j, float(value), 0.0, physicsClientId=self._cid)
-        self._tool_pose = None
+        self._changed()
         self.set_arm_targets(q)
 
     def hold_arm(self) -> None:
@@ -302,14 +323,14 @@ class ArmWorld(PybulletWorld[_ArmStreams]):
     # ------------------------------------------------------------------ objects
     def object_names(self) -> tuple[str, ...]:
         """Blocks (``"<colour> block"``) and, when configured, ``"fixture"``."""
-        return self._block_names + ((FIXTURE_NAME,) if self.config.fixture else ())
+        return self._object_names
 
     def block_names(self) -> tuple[str, ...]:
         return self._block_names
 
     def check_name(self, name: str) -> str:
         """Return ``name`` if the world knows it, else raise :class:`UnknownNameError`."""
-        if name not in self.object_names():
+        if name not in self._known:
             raise UnknownNameError(f"unknown object {name!r}; known objects: {list(self.object_names())}")
         return name
 
@@ -322,13 +343,16 @@ class ArmWorld(PybulletWorld[_ArmStreams]):
         return self._scene.bodies[name]
 
     def object_position(self, name: str) -> np.ndarray:
-        """Centre of the object [m] (the fixture: centre of its plate)."""
-        pos, _ = p.getBasePositionAndOrientation(self._body(name), physicsClientId=self._cid)
-        return np.array(pos)
+        """Centre of the object [m] (the fixture: centre of its plate); a copy, the caller's."""
+        return self.object_pose(name).position.copy()
 
     def object_pose(self, name: str) -> Pose:
-        pos, orn = p.getBasePositionAndOrientation(self._body(name), physicsClientId=self._cid)
-        return Pose(np.array(pos), np.array(orn))
+        """Measured pose (a Pose: read-only arrays, safe to share), once per physics state."""
+        pose = self._poses.get(name)
+        if pose is None:
+            pos, orn = p.getBasePositionAndOrientation(self._body(name), physicsClientId=self._cid)
+            pose = self._poses[name] = Pose(np.array(pos), np.array(orn))
+        return pose
 
     def set_object_pose(self, name: str, position_m: np.ndarray, orientation_xyzw: np.ndarray) -> None:
         """Teleport an object (at rest) to a pose; for building dataset scenes without physics."""
@@ -344,6 +368,7 @@ class ArmWorld(PybulletWorld[_ArmStreams]):
             body, position.tolist(), orientation.tolist(), physicsClientId=self._cid
         )
         p.resetBaseVelocity(body, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), physicsClientId=self._cid)
+        self._changed()
 
     def object_velocity(self, name: str) -> np.ndarray:
         """Linear velocity [m/s]."""
@@ -429,9 +454,14 @@ class ArmWorld(PybulletWorld[_ArmStreams]):
 
     # ------------------------------------------------------------------ camera
     def render_rgb(self) -> np.ndarray:
-        """Third-person camera image, (H, W, 3) uint8, TinyRenderer."""
+        """Third-person camera image, (H, W, 3) uint8, TinyRenderer; rendered once per physics
+        state, read-only (copy it to draw on it)."""
         self._require_reset()
-        return self._render_view_rgb(self._camera)
+        if self._rgb is None:
+            rgb = self._render_view_rgb(self._camera)
+            rgb.setflags(write=False)
+            self._rgb = rgb
+        return self._rgb
 
     def render_object_mask(self) -> np.ndarray:
         """Which object each camera pixel shows: (H, W) int16, an index into :meth:`object_names`, or -1.

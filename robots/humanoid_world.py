@@ -70,8 +70,8 @@ from robots.locomotion import (
     HumanoidState,
     LocomotionPolicy,
     WalkCommand,
-    load_policy,
 )
+from robots.policy_loading import load_policy
 from robots.pybullet_world import CameraObservation, PybulletWorld
 
 __all__ = [

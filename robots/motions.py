@@ -6,7 +6,8 @@ A motion is a small state machine. Call :meth:`advance` once per control period,
 can interrupt a motion mid-way.
 
 Waypoints come from the world's IK back-end (tool pointing down, fixed yaw); between waypoints the
-joints follow a cubic (smoothstep) profile whose duration respects a joint-speed limit.
+joints follow a cubic (smoothstep) profile whose duration respects a joint-speed limit, stretched
+by the world's ``motion_time_scale`` (the task's ``timing``: 1 is the limits below).
 """
 
 from __future__ import annotations
@@ -181,6 +182,7 @@ class Motion:
         dq = float(np.max(np.abs(result.q - q_start)))
         distance = float(np.linalg.norm(tip_position - world.tool_pose().position))
         duration = max(min_duration_s, dq / MAX_JOINT_SPEED_RAD_S, distance / MAX_TOOL_SPEED_M_S)
+        duration *= world.config.motion_time_scale  # the task's timing (1 = these limits)
         # Round up to whole control periods so the segment ends exactly on a step.
         dt = world.config.control_dt_s
         duration = float(np.ceil(duration / dt - 1e-9) * dt)
@@ -193,7 +195,8 @@ class Motion:
         q_start = world.arm_targets
         dq = float(np.max(np.abs(np.asarray(q_goal) - q_start)))
         dt = world.config.control_dt_s
-        duration = float(np.ceil(max(min_duration_s, dq / MAX_JOINT_SPEED_RAD_S) / dt - 1e-9) * dt)
+        duration = max(min_duration_s, dq / MAX_JOINT_SPEED_RAD_S) * world.config.motion_time_scale
+        duration = float(np.ceil(duration / dt - 1e-9) * dt)
         self._segment = JointPath(q_start, np.asarray(q_goal, dtype=float), world.time_s, duration)
 
     def track(self) -> bool:

@@ -3,7 +3,8 @@
 :class:`ArmSkill` is the base of a new arm skill: ``make_motion()`` returns the motion to run (a
 :class:`robots.motions.Motion`, e.g. a :class:`robots.arm_motions.MotionSequence` of building
 blocks), built in ``start()``; ``update()`` advances it one control period and reports its
-message; ``halt()`` holds the arm where it is; ``sensed_facts()`` states what the suction holds.
+message; ``halt()`` holds the arm where it is. What the suction cup holds is the detector's to
+say (``--detector holding=suction,*=vlm`` routes it to the cup's sensor, robots/suction_sensor.py).
 """
 
 from __future__ import annotations
@@ -49,15 +50,6 @@ class ArmSkill(SkillLeaf):
     def halt(self, new_status: Status) -> None:
         if self.motion is not None:
             self.motion.halt()  # hold the arm where it is; a finished motion holds already
-
-    def sensed_facts(self) -> frozenset[Fact]:
-        # The suction cup knows whether it holds a block, and the arm which one it picked.
-        held = self.world.held_object()
-        blocks = [name for name in self.args if name in self.world.block_names()]
-        facts = {Fact("holding", (name,), negated=name != held) for name in blocks}
-        if held is not None:
-            facts.add(Fact("holding", (held,)))
-        return frozenset(facts)
 
 
 _ArmSkill = ArmSkill  # the name this had while private

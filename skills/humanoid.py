@@ -105,11 +105,6 @@ class _HumanoidSkill(SkillLeaf):
         if self.world is not None:
             self.world.hold_gait()
 
-    def sensed_facts(self) -> frozenset[Fact]:
-        """The humanoid's own balance sense: a fallen torso is "the robot is not standing"."""
-        fallen = self.world is not None and self.world.fallen
-        return frozenset({Fact("standing", (), True)}) if fallen else frozenset()
-
 
 class GoForward(_HumanoidSkill):
     """Run straight ahead along the heading at the start, for the given distance."""

@@ -53,12 +53,17 @@ def skipped(world: ArmWorld) -> list[tuple[str, str]]:
 
 # ---------------------------------------------------------------- several times, from the task
 def test_several_knock_and_drop_times_fire_at_their_times_and_the_rest_are_pending() -> None:
-    task = make_task("stack", {**QUIET, "knock_at_s": "0.3,0.6", "knock_kind": "push", "drop_at_s": [0.2, 0.45]})
+    task = make_task(
+        "stack", {**QUIET, "knock_at_s": "0.3,0.6", "knock_kind": "push", "drop_at_s": [0.2, 0.45]}
+    )
     assert task.knock_at_s == (0.3, 0.6) and task.drop_at_s == (0.2, 0.45)
     world = task.make_world(np.random.default_rng(1))
     try:
         assert [(d.t_s, d.kind) for d in world.pending_disturbances] == [
-            (0.2, "drop"), (0.3, "push"), (0.45, "drop"), (0.6, "push"),
+            (0.2, "drop"),
+            (0.3, "push"),
+            (0.45, "drop"),
+            (0.6, "push"),
         ]
         world.attach_to_suction("red block")
         step_until(world, 0.35)
@@ -172,8 +177,22 @@ def test_a_knock_with_every_block_held_or_gone_says_which(world) -> None:
 
 def test_the_timeline_prints_skipped_disturbances_distinctly() -> None:
     events = [
-        {"kind": "disturbance", "t_s": 2.0, "what": "drop", "obj": "", "description": "x", "skipped": "nothing was held"},
-        {"kind": "disturbance", "t_s": 3.0, "what": "push", "obj": "red block", "description": "red block pushed", "skipped": ""},
+        {
+            "kind": "disturbance",
+            "t_s": 2.0,
+            "what": "drop",
+            "obj": "",
+            "description": "x",
+            "skipped": "nothing was held",
+        },
+        {
+            "kind": "disturbance",
+            "t_s": 3.0,
+            "what": "push",
+            "obj": "red block",
+            "description": "red block pushed",
+            "skipped": "",
+        },
     ]
     lines = format_timeline(events)
     assert lines[0].endswith("skipped: drop at 2.00 s — nothing was held")
@@ -182,7 +201,21 @@ def test_the_timeline_prints_skipped_disturbances_distinctly() -> None:
 
 def test_a_run_prints_the_skipped_knock_and_records_it(tmp_path, capsys) -> None:
     out = tmp_path / "o"
-    main(["run", "stack", "--seed", "5", "--knock-at", "0.5,3", "--drop-at", "0.2", "--no-images", "--dump-dir", str(out)])
+    main(
+        [
+            "run",
+            "stack",
+            "--seed",
+            "5",
+            "--knock-at",
+            "0.5,3",
+            "--drop-at",
+            "0.2",
+            "--no-images",
+            "--dump-dir",
+            str(out),
+        ]
+    )
     printed = capsys.readouterr().out
     assert "skipped: drop at 0.20 s — nothing was held" in printed
     assert "skipped: topple at 0.50 s — no tower to topple" in printed
@@ -196,7 +229,10 @@ def test_a_pick_of_a_block_out_of_reach_says_how_far_it_is(world) -> None:
     world.set_object_pose("red block", np.array([0.95, 0.0, BLOCK_HALF_M]), UPRIGHT)
     pick = PickMotion(world, "red block")
     assert pick.advance() == "failed"
-    assert pick.message == f"cannot pick red block: red block is out of reach (0.95 m from the base; reach {ARM_REACH_M:.2f} m)"
+    assert (
+        pick.message
+        == f"cannot pick red block: red block is out of reach (0.95 m from the base; reach {ARM_REACH_M:.2f} m)"
+    )
 
 
 def test_a_pick_of_a_block_off_the_table_says_so_in_the_skills_feedback(world) -> None:
@@ -218,4 +254,6 @@ def test_a_place_on_a_receptacle_off_the_table_says_so(world) -> None:
     world.set_object_pose("brown block", np.array([0.5, 0.7, -0.6]), UPRIGHT)
     place = PlaceMotion(world, "red block", "brown block")
     assert place.advance() == "failed"
-    assert place.message == "cannot place red block on brown block: brown block is off the table (z = -0.60 m)"
+    assert (
+        place.message == "cannot place red block on brown block: brown block is off the table (z = -0.60 m)"
+    )

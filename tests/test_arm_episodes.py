@@ -104,7 +104,7 @@ class AlwaysYes:
         return [Verdict(True, 1.0) for _ in constraints]
 
 
-def test_a_failed_step_reports_what_the_suction_cup_senses_over_the_detector():
+def test_a_failed_step_reports_only_what_the_detector_says_not_the_suction_cup():
     def drop_during_the_first_lift(episode, skill):
         lifting = isinstance(skill, ArmPick) and skill.motion is not None and skill.motion.phase == "lift"
         if lifting and skill.motion.lifted_m > 0.05 and not episode.replans and episode.world.held_object():
@@ -114,11 +114,15 @@ def test_a_failed_step_reports_what_the_suction_cup_senses_over_the_detector():
     episode, _record = run_with_trigger(spec, drop_during_the_first_lift, detector=AlwaysYes())
     replan = episode.events.of_kind("replan")[0]
     assert replan["reason"] == "step failed"
+    failed = [e for e in episode.events.of_kind("skill_ended") if e["outcome"] == "failed"]
+    assert failed and all("sensed" not in e for e in failed)  # no side channel from the simulator
     (feedback,) = replan["feedback"]
     assert "(2) Place the red block on the brown block did not succeed" in feedback
-    assert "the robot is not holding red block" in feedback
-    assert "the robot is holding red block" not in feedback  # the detector is not asked what the cup knows
-    assert "the red block is on the brown block" in feedback  # the rest is still the detector's view
+    # Wrong, but what the detector said: the cup reaches the planner only through a detector route
+    # (--detector holding=suction,*=vlm; tests/test_failed_step_feedback.py).
+    assert "the robot is holding red block" in feedback
+    assert "not holding" not in feedback
+    assert "the red block is on the brown block" in feedback
 
 
 def knock_tower_during(step_label):

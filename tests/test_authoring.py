@@ -85,7 +85,9 @@ class NoSuperPush(Push):
 
 def test_check_skill_passes_the_push_and_rejects_blocking_and_no_super_variants():
     with make_task("stack", {"drop_prob_per_s": 0.0}).make_world(np.random.default_rng(0)) as world:
-        report = check_skill(Push, args=("red block", "left"), world=world, step_world=lambda w: w.step(), max_ticks=80)
+        report = check_skill(
+            Push, args=("red block", "left"), world=world, step_world=lambda w: w.step(), max_ticks=80
+        )
         assert "update returns within one control period of sim time" in report
         assert "halts once when its parent aborts it" in report
         with pytest.raises(SkillConformanceError, match="update returns within one control period"):

@@ -11,6 +11,7 @@ from py_trees.common import Status
 from py_trees.visitors import VisitorBase
 
 from doremi_bt.btcpp import LEAF_MODELS, BtcppExportError, btcpp_leaves, to_btcpp_xml
+from doremi_bt.detector import LaggedDetector
 from doremi_bt.symbolic import SymbolicWorld
 from doremi_bt.testing import ScriptedDetector, make_symbolic_episode
 
@@ -48,6 +49,15 @@ CASES = {
     "inner-monologue": lambda: dict(world=brown_on_red(), detector=ScriptedDetector({HOLDING: [False]})),
     "im-oracle": lambda: dict(world=brown_on_red(), detector=ScriptedDetector()),
     "periodic": lambda: dict(detector=ScriptedDetector(fail_from_s={HOLDING: 1.2}), period_s=1.5),
+    # A lagged detector: steps wait for their final answers, new plans start with AwaitAnswers.
+    "doremi-lagged": lambda: dict(
+        strategy="doremi", detector=LaggedDetector(ScriptedDetector(fail_from_s={HOLDING: 0.7}), 0.3)
+    ),
+    "inner-monologue-lagged": lambda: dict(
+        strategy="inner-monologue",
+        world=brown_on_red(),
+        detector=LaggedDetector(ScriptedDetector({HOLDING: [False]}), 0.4),
+    ),
 }
 
 
@@ -128,7 +138,14 @@ def test_btcpp_replay_gives_py_trees_root_status_tick_for_tick(case):
     assert episode.finished
     assert {"RUNNING"} < set(statuses)  # the run ended with a verdict, not by the loop's bound
     assert Status.FAILURE in leaf_statuses, "a leaf must fail somewhere, or the replay proves little"
-    if case in ("doremi", "inner-monologue", "periodic", "im-oracle"):
+    if case in (
+        "doremi",
+        "inner-monologue",
+        "periodic",
+        "im-oracle",
+        "doremi-lagged",
+        "inner-monologue-lagged",
+    ):
         assert plans > 1  # the equivalence also held across replans
 
 
@@ -150,15 +167,15 @@ def test_btcpp_xml_declares_every_leaf_with_its_ports_for_groot2():
     fallback = tree.find("ReactiveFallback")
     assert fallback.get("name") == "DoReMi"
     place = fallback.find("Sequence").findall("Parallel")[1]
-    assert (place.get("success_count"), place.get("failure_count")) == ("1", "1")
-    # Conditions first, the skill that decides success last.
-    assert [c.tag for c in place] == ["ConstraintHolds", "ConstraintHolds", "Skill"]
-    assert place[0].attrib == {
+    # The step succeeds when all do (the skill, then each constraint's final check); any failure ends it.
+    assert (place.get("success_count"), place.get("failure_count")) == ("3", "1")
+    assert [c.tag for c in place] == ["Skill", "ConstraintHolds", "ConstraintHolds"]
+    assert place[1].attrib == {
         "name": "The robot is holding red block?",
         "constraint": "The robot is holding red block",
         "step": "(2) Place the red block on the brown block",
     }
-    assert place[2].get("skill") == "place" and place[2].get("args") == "red block, brown block"
+    assert place[0].get("skill") == "place" and place[0].get("args") == "red block, brown block"
 
 
 def test_btcpp_export_refuses_a_parallel_with_no_equivalent():
@@ -176,7 +193,9 @@ def test_render_writes_btcpp_xml_from_the_command_line(strategy, tmp_path, capsy
     from doremi_bt.cli import main
 
     plan = tmp_path / "plan.txt"
-    plan.write_text("(1) Pick the red block, [Constraint: The robot is holding red block],\n", encoding="utf-8")
+    plan.write_text(
+        "(1) Pick the red block, [Constraint: The robot is holding red block],\n", encoding="utf-8"
+    )
     argv = ["render", str(plan), "--format", "btcpp", "--strategy", strategy, "--out", str(tmp_path / "out")]
     assert main(argv) == 0
     xml = (tmp_path / "out" / "plan.xml").read_text(encoding="utf-8")

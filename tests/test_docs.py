@@ -54,7 +54,17 @@ def test_example_runs(example, tmp_path, monkeypatch, capsys):
 
 @pytest.mark.parametrize("example", EXAMPLE_TESTS, ids=lambda p: p.name)
 def test_example_test_file_passes_with_only_the_plugin(example, tmp_path):
-    command = [sys.executable, "-m", "pytest", str(example), "-q", "-p", "no:cacheprovider", "--rootdir", str(tmp_path)]
+    command = [
+        sys.executable,
+        "-m",
+        "pytest",
+        str(example),
+        "-q",
+        "-p",
+        "no:cacheprovider",
+        "--rootdir",
+        str(tmp_path),
+    ]
     done = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stdout + done.stderr
 

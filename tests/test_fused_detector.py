@@ -93,9 +93,18 @@ def test_a_members_error_names_its_route():
     [
         ("holding=suction,*=oracle", {"holding": ["suction"], "*": ["oracle"]}),
         ("holding=suction;*=vlm", {"holding": ["suction"], "*": ["vlm"]}),
-        ("holding=suction,*=oracle:tpr=0.9,fpr=0.1", {"holding": ["suction"], "*": ["oracle:tpr=0.9,fpr=0.1"]}),
-        ("*=oracle:tpr=0.9,fpr=0.1,holding=suction", {"*": ["oracle:tpr=0.9,fpr=0.1"], "holding": ["suction"]}),
-        ("holding = suction + oracle , on=timed:2:oracle", {"holding": ["suction", "oracle"], "on": ["timed:2:oracle"]}),
+        (
+            "holding=suction,*=oracle:tpr=0.9,fpr=0.1",
+            {"holding": ["suction"], "*": ["oracle:tpr=0.9,fpr=0.1"]},
+        ),
+        (
+            "*=oracle:tpr=0.9,fpr=0.1,holding=suction",
+            {"*": ["oracle:tpr=0.9,fpr=0.1"], "holding": ["suction"]},
+        ),
+        (
+            "holding = suction + oracle , on=timed:2:oracle",
+            {"holding": ["suction", "oracle"], "on": ["timed:2:oracle"]},
+        ),
     ],
 )
 def test_fused_spec_grammar(spec, parsed):
@@ -103,7 +112,9 @@ def test_fused_spec_grammar(spec, parsed):
     assert parse_fused_spec(spec) == parsed
 
 
-@pytest.mark.parametrize("spec", ["oracle", "oracle:tpr=0.9,fpr=0.1", "timed:2:oracle", "oracle:prepare_food/before_finetune"])
+@pytest.mark.parametrize(
+    "spec", ["oracle", "oracle:tpr=0.9,fpr=0.1", "timed:2:oracle", "oracle:prepare_food/before_finetune"]
+)
 def test_ordinary_specs_are_not_fused(spec):
     assert not is_fused_spec(spec)
 
@@ -160,7 +171,10 @@ def test_the_suction_sensor_answers_holding_and_refuses_the_rest(arm):
     task, world = arm
     sensor = make_detector("suction", task, world, np.random.default_rng(0))
     observation = world.observe()
-    assert sensor.detect(observation, [HOLD, Constraint("The robot is not holding red block")]) == [False, True]
+    assert sensor.detect(observation, [HOLD, Constraint("The robot is not holding red block")]) == [
+        False,
+        True,
+    ]
     world.attach_to_suction("red block")
     assert sensor.detect(world.observe(), [HOLD]) == [True]
     with pytest.raises(DetectorError, match="answers only 'The robot is holding X'"):
@@ -189,3 +203,50 @@ def test_an_arm_episode_asks_the_suction_sensor_for_holding(monkeypatch):
     assert record.failure_reason is None or "detector" not in record.failure_reason.lower()
     assert asked and set(asked) == {"holding"}
     assert record.detector_queries > 0
+
+
+def test_each_constraint_needs_the_confirmations_of_the_detector_it_is_routed_to():
+    from doremi_bt.detector import LaggedDetector, detector_confirmations, detector_latency
+
+    cup = Recording({HOLD.text: False})  # answers at once
+    camera = Recording({ON.text: False}, confirmations=3)
+    fused = FusedDetector({"holding": cup}, default=camera)
+    assert detector_confirmations(fused, HOLD) == 1
+    assert detector_confirmations(fused, ON) == 3
+    assert detector_confirmations(fused) == 3  # without a constraint: the largest
+    lagged = FusedDetector({"holding": cup}, default=LaggedDetector(camera, 0.5))
+    assert detector_latency(lagged) == 0.5  # the batch arrives with its slowest member's answers
+    assert detector_confirmations(LaggedDetector(fused, 0.2), HOLD) == 1  # wrappers look through
+
+
+def test_in_an_episode_the_cup_aborts_on_its_first_no_while_the_camera_needs_three():
+    from doremi_bt.testing import ScriptedDetector, make_symbolic_episode
+
+    plan = """
+(1) Pick the red block, [Constraint: The robot is holding red block, the brown block is on the table],
+"""
+
+    class Camera(ScriptedDetector):
+        confirmations = 3
+
+    def first_violation(fail_text):
+        cup = ScriptedDetector(fail_from_s={HOLD.text: 0.6} if fail_text == HOLD.text else {})
+        camera = Camera(fail_from_s={fail_text: 0.6} if fail_text != HOLD.text else {})
+        episode = make_symbolic_episode(plan, detector=FusedDetector({"holding": cup}, default=camera))
+        for _ in range(60):
+            if episode.tick():
+                break
+            episode.step_world()
+        return episode.events.of_kind("violation")[0]["t_s"]
+
+    assert first_violation(HOLD.text) == pytest.approx(0.6)  # the cup: one "No" (0.6 s)
+    # The camera: three "No" answers, at 0.6, 0.8 and 1.0 s (the pick's success checks once more).
+    assert first_violation("the brown block is on the table") == pytest.approx(1.0)
+
+
+def test_bench_accepts_a_fused_spec_and_checks_each_member():
+    from doremi_bt.bench import _check_detector
+
+    _check_detector("holding=suction,*=oracle:tpr=0.9,fpr=0.1")
+    with pytest.raises(DoremiError, match="nosuch"):
+        _check_detector("holding=suction,*=nosuch")

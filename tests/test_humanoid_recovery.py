@@ -11,7 +11,7 @@ from doremi_bt.errors import PlannerError
 from doremi_bt.facts import Fact, parse_fact
 from doremi_bt.plan import Constraint, Feedback, Step
 from doremi_bt.planner import ExecutedStep, rollout
-from doremi_bt.runner import RunSpec, run
+from doremi_bt.runner import RunSpec, build_episode, run
 from robots.humanoid_oracle import HumanoidOracle
 from robots.humanoid_world import CONTROL_DT_S, HumanoidWorld, HumanoidWorldConfig, ObjectSpec, PlaceSpec
 from skills.humanoid import REST_SPEED_M_S, GoForward, PickUp
@@ -60,7 +60,6 @@ def test_the_standing_fact_reads_in_every_form_and_the_oracle_judges_a_fall(worl
     assert world.fallen and world.falls == 1
     assert [d.kind for d in world.disturbances if d.kind == "fall"] == ["fall"]
     assert oracle.detect(world, standing) == [False]
-    assert leaf.sensed_facts() == {Fact("standing", (), True)}  # the replan's feedback states it
 
 
 def test_a_scheduled_drop_with_nothing_carried_is_skipped_and_the_rest_are_pending(world):
@@ -139,3 +138,27 @@ def test_doremi_turns_to_the_free_side_the_detector_reports():
     away = {"left": "right", "right": "left"}[side]
     assert any(f"Turn {away}" in s for s in record.steps)
     assert record.success, record.failure_reason
+
+
+def test_a_fall_reaches_the_planner_through_the_detector():
+    # No skill reports the fall itself: every step keeps "The robot is standing", which the
+    # detector (here the oracle) judges in the failed step's feedback.
+    episode, _ = build_episode(RunSpec(task="obstacle-avoidance", seed=0))
+    try:
+        episode.build()
+        knocked = False
+        while not episode.tick() and not episode.events.of_kind("replan"):
+            world = episode.world
+            if not knocked and world.time_s >= 2.0:
+                x, y, _ = world.torso_position()
+                world.set_torso_pose((x, y, 0.3), (0.0, -1.5, 0.0))  # onto its back mid-walk
+                knocked = True
+            episode.step_world()
+    finally:
+        episode.world.close()
+    (replan, *_) = episode.events.of_kind("replan")
+    assert knocked and replan["reason"] in ("step failed", "violation")
+    (feedback,) = replan["feedback"]
+    assert "the robot is not standing" in feedback
+    ended = episode.events.of_kind("skill_ended")
+    assert ended and all("sensed" not in e for e in ended)

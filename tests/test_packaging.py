@@ -49,7 +49,11 @@ def third_party_imports() -> dict[str, set[str]]:
                     continue
                 for name in names:
                     top = name.split(".")[0]
-                    if top not in sys.stdlib_module_names and top not in PACKAGES and top not in NOT_DISTRIBUTIONS:
+                    if (
+                        top not in sys.stdlib_module_names
+                        and top not in PACKAGES
+                        and top not in NOT_DISTRIBUTIONS
+                    ):
                         found.setdefault(top, set()).add(str(path.relative_to(ROOT)))
     return found
 

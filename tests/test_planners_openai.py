@@ -417,4 +417,7 @@ def test_a_chat_model_gets_a_system_message_and_the_scene_in_its_prompt():
         made.next_step(INSTRUCTION, (), ())
     system, user = server.requests[0]["messages"][:2]
     assert system["role"] == "system" and "exactly one line" in system["content"]
-    assert "Objects in the scene: " in user["content"] and "Place the red block on the brown block" in user["content"]
+    assert (
+        "Objects in the scene: " in user["content"]
+        and "Place the red block on the brown block" in user["content"]
+    )

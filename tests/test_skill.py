@@ -104,7 +104,9 @@ def test_registry_names_known_skills_and_checks_arguments():
 
 
 def _symbolic_check(leaf, **kwargs):
-    return check_skill(leaf, args=("red block",), world=SymbolicWorld(), step_world=lambda w: w.step(0.05), **kwargs)
+    return check_skill(
+        leaf, args=("red block",), world=SymbolicWorld(), step_world=lambda w: w.step(0.05), **kwargs
+    )
 
 
 class Timed(SkillLeaf):
@@ -162,7 +164,9 @@ def test_check_skill_names_a_setup_without_super():
 
 
 def test_check_skill_drives_halt_from_outside():
-    with pytest.raises(SkillConformanceError, match="halts exactly once per activation: halt ran 0 time") as caught:
+    with pytest.raises(
+        SkillConformanceError, match="halts exactly once per activation: halt ran 0 time"
+    ) as caught:
         _symbolic_check(NoSuperInitialise)
     assert "halts once when its parent aborts it" in str(caught.value)
     assert "reports each start and end to the context" in str(caught.value)

@@ -16,14 +16,21 @@ def _paper_rows(name: str) -> dict[tuple[str, str], dict[str, str]]:
         return {(row["task"], row["disturbance"]): row for row in csv.DictReader(handle)}
 
 
+# The arm moves at the paper's pace (undisturbed pick-place 2.7 s, stack 7.2 s), so that the 20 s
+# limit binds as it did there; "fast" (the tasks' default) is the motions' own speed limits.
+TIMING = "paper"
+
+
 def _stack(noise_cm: float, drop: float) -> Setting:
     return Setting(
-        "stack", f"n={noise_cm:.1f};p={drop:.1f}", {"place_noise_cm": noise_cm, "drop_prob_per_s": drop}
+        "stack",
+        f"n={noise_cm:.1f};p={drop:.1f}",
+        {"place_noise_cm": noise_cm, "drop_prob_per_s": drop, "timing": TIMING},
     )
 
 
 PICK_PLACE = [
-    Setting("pick-place", f"p={p:.1f}", {"drop_prob_per_s": p, "place_noise_cm": 0.0})
+    Setting("pick-place", f"p={p:.1f}", {"drop_prob_per_s": p, "place_noise_cm": 0.0, "timing": TIMING})
     for p in (0.0, 0.2, 0.3)
 ]
 STACK_NO_DROP = [_stack(n, 0.0) for n in (0.0, 1.0, 2.0, 3.0)]

@@ -10,11 +10,13 @@ OBSTACLES = [Setting("obstacle-avoidance", f"d={d:.1f}", {"density": d}) for d i
 MOVE_BOX = [
     Setting("move-box", f"p={p:g}" if p else "p=0.0", {"drop_prob_per_s": p}) for p in (0.0, 0.02, 0.04)
 ]
+# layout="paper" brings the dining table and the stands nearer (trees/humanoid_tasks.py), so that
+# DoReMi at p = 0 takes the paper's 27.6 s (it took ~40 s at the task's default, "wide").
 PREPARE_FOOD = [
     Setting(
         "prepare-food",
         f"p1=0.1;p={p:g}" if p else "p1=0.1;p=0.0",
-        {"pick_fail_prob": 0.1, "drop_prob_per_s": p},
+        {"pick_fail_prob": 0.1, "drop_prob_per_s": p, "layout": "paper"},
     )
     for p in (0.0, 0.02, 0.04)
 ]

@@ -229,6 +229,12 @@ class PrepareFood(_HumanoidTask):
     objects = tuple(FOODS)
     receptacles = ("dining table", *STANDS)
     PER_FOOD_S = 25.0  # [s] of time limit per requested food
+    LAYOUTS = ("wide", "paper")
+    TABLE_DISTANCE_M = (5.0, 8.0)  # [m] dining table from the start ("wide" layout)
+    STAND_DISTANCE_M = (8.0, 13.0)  # [m] each stand from the dining table ("wide" layout)
+    # layout="paper" scales both distances by this, so that undisturbed episodes (p = 0, p1 = 0.1,
+    # DoReMi, oracle) take the paper's 27.6 s on average instead of ~40 s.
+    PAPER_LAYOUT_SCALE = 0.52
 
     def __init__(
         self,
@@ -239,8 +245,12 @@ class PrepareFood(_HumanoidTask):
         drop_at_s: float | str | None = None,
         camera_size_px: int = 64,
         policy: str = "roboschool",
+        layout: str = "wide",
     ) -> None:
         super().__init__(camera_size_px, policy)
+        if not isinstance(layout, str) or layout not in self.LAYOUTS:
+            raise ConfigError(f"layout={layout!r} unknown; accepted: {list(self.LAYOUTS)}")
+        self.layout = layout
         if foods is not None and not (isinstance(foods, int) and 2 <= foods <= 5):
             raise ConfigError(
                 f"foods must be an integer in [2, 5] (or None: drawn per episode), got {foods!r}"
@@ -263,11 +273,14 @@ class PrepareFood(_HumanoidTask):
         self.requested = tuple(chosen[:count])
         self.instruction = "Prepare a meal: bring " + _listing(self.requested) + " to the dining table"
         self.time_limit_s = 20.0 + self.PER_FOOD_S * count
-        table = _polar(rng, (0.0, 0.0), (5.0, 8.0), (-0.5, 0.5))
+        scale = self.PAPER_LAYOUT_SCALE if self.layout == "paper" else 1.0
+        table_m = (scale * self.TABLE_DISTANCE_M[0], scale * self.TABLE_DISTANCE_M[1])
+        stand_m = (scale * self.STAND_DISTANCE_M[0], scale * self.STAND_DISTANCE_M[1])
+        table = _polar(rng, (0.0, 0.0), table_m, (-0.5, 0.5))
         stands = [PlaceSpec("dining table", table)]
         for k, name in enumerate(STANDS):
             bearing = 2 * math.pi * k / len(STANDS) + rng.uniform(-0.5, 0.5)
-            stands.append(PlaceSpec(name, _polar(rng, table, (8.0, 13.0), (bearing, bearing))))
+            stands.append(PlaceSpec(name, _polar(rng, table, stand_m, (bearing, bearing))))
         objects = []
         slots: dict[str, int] = {}
         for food in chosen:

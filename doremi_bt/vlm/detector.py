@@ -323,13 +323,24 @@ class ThresholdedDetector:
 
 
 _LOADED: dict[tuple[str, DetectorOptions], Blip2Detector] = {}
+# What the ``vlm`` extra installs that the detector imports when it loads a checkpoint.
+VLM_EXTRA_MODULES = ("torch", "transformers", "tokenizers", "safetensors")
 
 
 def load_detector(folder: str | Path, options: DetectorOptions) -> Blip2Detector:
     """A loaded checkpoint, reused across the episodes of one process (inference keeps no state)."""
     key = (str(Path(folder).expanduser().resolve()), options)
     if key not in _LOADED:
-        _LOADED[key] = Blip2Detector(folder, options)
+        try:
+            _LOADED[key] = Blip2Detector(folder, options)
+        except ModuleNotFoundError as error:
+            missing = (error.name or "").split(".")[0]
+            if missing not in VLM_EXTRA_MODULES:
+                raise
+            raise DetectorError(
+                f"the VLM detector needs {missing}, which the base install leaves out; "
+                "install it with: pip install 'doremi-bt[vlm]'"
+            ) from None
     return _LOADED[key]
 
 

@@ -146,7 +146,6 @@ def train_language(
     """Stage 2 with the vision tower frozen; returns the auxiliary query head (or None) for stage 3."""
     import torch
 
-
     for parameter in model.vision_model.parameters():
         parameter.requires_grad_(False)
     cache = cached_vision_features(model, processor, scenes.images)
@@ -212,7 +211,6 @@ def train_joint(
     """End-to-end steps: ``batch_images`` images, all their questions, one vision pass per image
     (each image shifted by up to ``shift_px`` pixels, as in stage 1)."""
     import torch
-
 
     by_scene: dict[int, list[int]] = {}
     for row, scene in enumerate(bank.scene.tolist()):

@@ -14,15 +14,13 @@ from robots.locomotion import (
     OBSERVATION_DIM,
     HumanoidState,
     LocomotionPolicy,
-    RoboschoolPolicy,
-    RunningMLP,
-    TorchPolicy,
     WalkCommand,
     installed_policy_file,
-    load_policy,
     read_policy_weights,
     roboschool_observation,
 )
+from robots.policy_loading import load_policy
+from robots.torch_policy import RoboschoolPolicy, RunningMLP, TorchPolicy
 
 
 @pytest.fixture(scope="module")

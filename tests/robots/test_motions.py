@@ -162,7 +162,9 @@ def test_pick_fails_when_the_block_is_pushed_away_during_descent(world: ArmWorld
     status, _ = run(pick, world)
     assert status == "failed"
     # the cause is named: the block moved away from where the descent aimed (or left the table)
-    assert pick.message.startswith("nothing was grasped: red block ") or "instead of red block" in pick.message
+    assert (
+        pick.message.startswith("nothing was grasped: red block ") or "instead of red block" in pick.message
+    )
     assert "moved" in pick.message or "off the table" in pick.message or "instead" in pick.message
 
 

@@ -9,6 +9,7 @@ from doremi_bt.world import Disturbance, World
 from robots import arm_world, humanoid_world
 from robots.arm_world import ArmWorld, ArmWorldConfig
 from robots.humanoid_world import CONTROL_DT_S, HumanoidWorld, HumanoidWorldConfig, ObjectSpec, PlaceSpec
+from robots.oracle import ArmOracle
 
 HUMANOID_SCENE = HumanoidWorldConfig(places=(PlaceSpec("a", (3.0, 0.0)),), objects=(ObjectSpec("box", "a"),))
 
@@ -24,12 +25,19 @@ def test_both_worlds_are_worlds_and_share_one_disturbance_type() -> None:
     assert arm_world.Disturbance is humanoid_world.Disturbance is Disturbance
 
 
-def test_the_arm_world_passes_check_world_and_describes_nothing() -> None:
+def test_the_arm_world_passes_check_world_and_describes_each_block() -> None:
     passed = check_world(lambda: ArmWorld(ArmWorldConfig(drop_prob_per_s=0.5, place_noise_cm=2.0)))
     assert "close can be called twice" in passed
     with ArmWorld() as w:
         w.reset(np.random.default_rng(0))
-        assert tuple(w.describable_constraints()) == ()
+        described = [c.text for c in w.describable_constraints()]
+        # Each of 3 blocks: held, on each of the 2 others, in the fixture, on the table.
+        assert len(described) == 15 and len(set(described)) == 15
+        assert "The red block is on the brown block" in described
+        assert "The green block is in the fixture" in described
+        oracle = ArmOracle()
+        truth = oracle.detect(w.observe(), w.describable_constraints())  # every sentence is judgeable
+        assert sum(truth) == 3  # a fresh layout: three blocks on the table, nothing else true
 
 
 def test_the_humanoid_world_passes_check_world() -> None:
