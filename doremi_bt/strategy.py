@@ -6,6 +6,7 @@ this module holds the base class and the building blocks they share.
 
 from __future__ import annotations
 
+import inspect
 import math
 from collections.abc import Sequence
 from typing import Any, ClassVar
@@ -84,9 +85,18 @@ class Strategy:
         self.configure(**options)
 
     def configure(self, **options: Any) -> None:
-        """Take strategy options; the base accepts none."""
+        """Take strategy options; the base accepts none, a subclass names its own."""
         if options:
-            raise ConfigError(f"strategy {self.name!r} takes no options; got {sorted(options)}")
+            accepted = [
+                name
+                for name, parameter in inspect.signature(self.configure).parameters.items()
+                if parameter.kind is inspect.Parameter.KEYWORD_ONLY
+                or (parameter.kind is inspect.Parameter.POSITIONAL_OR_KEYWORD)
+            ]
+            raise ConfigError(
+                f"strategy {self.name!r} does not take the option(s) {sorted(options)}; "
+                f"accepted: {', '.join(accepted) or 'none'}"
+            )
 
     def step_node(self, step: Step, index: int) -> Behaviour:
         raise NotImplementedError

@@ -149,8 +149,12 @@ def test_periodic_replans_every_k_seconds_aborting_what_runs(ticks):
 
 
 def test_strategy_options_are_validated():
-    with pytest.raises(ConfigError, match="takes no options"):
+    with pytest.raises(
+        ConfigError, match=r"does not take the option\(s\) \['colour'\]; accepted: confirmations"
+    ):
         STRATEGIES.get("doremi")(SYMBOLIC_SKILLS, colour="blue")
+    with pytest.raises(ConfigError, match="accepted: none"):
+        STRATEGIES.get("saycan")(SYMBOLIC_SKILLS, colour="blue")
     with pytest.raises(ConfigError, match="replan period"):
         STRATEGIES.get("periodic")(SYMBOLIC_SKILLS, period_s=0)
     with pytest.raises(ConfigError, match="detector_period_s"):
