@@ -60,6 +60,12 @@ BLOCK_COLORS: dict[str, tuple[float, float, float, float]] = {
     "green": (0.15, 0.65, 0.20, 1.0),
     "blue": (0.12, 0.30, 0.85, 1.0),
     "yellow": (0.95, 0.85, 0.10, 1.0),
+    # Colours the bundled detector's training never saw (doremi_bt.vlm.dataset.COLORS is the
+    # five above): stacks of them test grounding rather than memorised colour pairs.
+    "orange": (0.95, 0.50, 0.05, 1.0),
+    "purple": (0.50, 0.20, 0.70, 1.0),
+    "pink": (0.95, 0.55, 0.75, 1.0),
+    "cyan": (0.10, 0.75, 0.80, 1.0),
 }
 FIXTURE_RGBA = (0.75, 0.75, 0.78, 1.0)
 ARM_RGBA = (0.55, 0.62, 0.72, 1.0)

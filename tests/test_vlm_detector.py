@@ -447,3 +447,31 @@ def test_confirm_is_read_by_the_conditions_and_no_verdict_is_held_back() -> None
     seen = [detector.detect(None, CONSTRAINTS[:1])[0].satisfied for _ in range(4)]
     assert seen == [True, False, False, True]
     assert DetectorOptions.parse("confirm=3,threads=1") == DetectorOptions(confirm=3, threads=1)
+
+
+def test_words_the_bundled_detector_never_learned_are_refused_not_guessed() -> None:
+    from doremi_bt.runner import make_task
+    from doremi_bt.vlm.detector import make_bundled_detector
+
+    # A stack with a colour its training never saw: refused before the episode, naming the word.
+    with pytest.raises(ConfigError, match=r"vocabulary has no 'purple'.*knows: .*brown"):
+        make_bundled_detector("", task=make_task("stack", {"order": "purple,red,green"}))
+    with pytest.raises(ConfigError, match=r"vocabulary has no 'box'"):
+        make_bundled_detector("", task=make_task("move-box", {}))
+    known = make_bundled_detector("", task=make_task("stack", {"order": "yellow,blue,red"}))
+    # A question built on the fly is refused at the call, never answered about an unknown word.
+    with pytest.raises(DetectorError, match=r"no 'cyan'"):
+        known.detect(np.zeros((128, 128, 3), np.uint8), [Constraint("the cyan block is on the red block")])
+
+
+def test_the_arm_world_offers_colours_the_detector_never_saw() -> None:
+    from doremi_bt.vlm.dataset import COLORS
+    from robots.arm_world import BLOCK_COLORS, ArmWorld, ArmWorldConfig
+    from robots.oracle import ArmOracle
+
+    unseen = [c for c in BLOCK_COLORS if c not in COLORS]
+    assert len(BLOCK_COLORS) >= 8 and len(unseen) >= 2
+    with ArmWorld(ArmWorldConfig(block_colors=tuple(unseen[:3]))) as world:
+        world.reset(np.random.default_rng(0))
+        on_table = [Constraint(f"The {c} block is on the table") for c in unseen[:3]]
+        assert ArmOracle().detect(world.observe(), on_table) == [True, True, True]

@@ -243,6 +243,7 @@ class Blip2Detector:
         if questions not in self._encoded:
             if len(self._encoded) >= 1024:
                 self._encoded.clear()
+            self._refuse_unknown_words(questions)
             input_ids, attention = encode_questions(
                 self.tokenizer, questions, self.num_query_tokens, self.image_token_id, self.pad_token_id
             )
@@ -252,6 +253,24 @@ class Blip2Detector:
                 torch.tensor(attention, device=device),
             )
         return self._encoded[questions]
+
+    def _refuse_unknown_words(self, questions: tuple[str, ...]) -> None:
+        """A word the tokenizer has no entry for would be read as ``<unk>``, and the answer about it
+        would be a guess: say so instead (a word-level vocabulary, as the model trained here has)."""
+        unk_id = getattr(self.tokenizer, "unk_token_id", None)
+        if unk_id is None:
+            return
+        for question in questions:
+            encoded = self.tokenizer(question, add_special_tokens=False, return_offsets_mapping=True)
+            pairs = zip(encoded["input_ids"], encoded["offset_mapping"], strict=True)
+            spans = [span for token, span in pairs if token == unk_id]
+            if spans:
+                unknown = sorted({question[start:end] for start, end in spans})
+                known = sorted(w for w in self.tokenizer.get_vocab() if w.isalpha())
+                raise DetectorError(
+                    f"the detector's vocabulary has no {', '.join(map(repr, unknown))} (in {question!r}), "
+                    f"so it cannot ground it; the words it knows: {', '.join(known)}"
+                )
 
     def probabilities(self, image: np.ndarray, questions: Sequence[str]) -> list[float]:
         """P(Yes) for each question about one image, in one batched pass."""
@@ -358,7 +377,18 @@ def make_blip2_detector(argument: str, *, task: Any = None, world: Any = None, r
             "--detector blip2 needs a checkpoint folder: --detector blip2:DIR[,device=cuda,dtype=float16,"
             "threshold=0.5]"
         )
-    return ThresholdedDetector(load_detector(folder, options))
+    return ThresholdedDetector(_knows_the_task(load_detector(folder, options), task))
+
+
+def _knows_the_task(detector: Any, task: Any) -> Any:
+    """Refuse, before the episode, a task whose objects the detector has no words for (the model
+    trained here knows five colours; a stack of purple blocks would be answered by guesses)."""
+    names = [str(name) for name in getattr(task, "objects", ()) or ()]
+    try:
+        detector._refuse_unknown_words(tuple(f"the {name}" for name in names))
+    except DetectorError as error:
+        raise ConfigError(f"--detector cannot judge task {getattr(task, 'name', task)!r}: {error}") from None
+    return detector
 
 
 def make_bundled_detector(argument: str, *, task: Any = None, world: Any = None, rng: Any = None) -> Any:
@@ -375,4 +405,4 @@ def make_bundled_detector(argument: str, *, task: Any = None, world: Any = None,
             f"no bundled weights in {str(BUNDLED_WEIGHTS)!r}; train them with 'doremi-bt detector train' "
             "or use --detector blip2:DIR"
         )
-    return ThresholdedDetector(load_detector(BUNDLED_WEIGHTS, options))
+    return ThresholdedDetector(_knows_the_task(load_detector(BUNDLED_WEIGHTS, options), task))

@@ -48,7 +48,7 @@ def snapshot(world: ArmWorld) -> np.ndarray:
     ("field", "value"),
     [
         ("block_colors", ()),
-        ("block_colors", ("red", "purple")),
+        ("block_colors", ("red", "mauve")),
         ("block_colors", ("red", "red")),
         ("block_colors", ("brown", "red", "green", "blue", "yellow", "brown")),
         ("drop_prob_per_s", -0.1),
