@@ -12,13 +12,13 @@ the rows back.
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from doremi_bt.bench import read_rows
+from doremi_bt.bench_report import summarise
 from doremi_bt.cli import main as doremi_bt
 
 LATENCIES_S = (0.0, 0.2, 0.5, 1.0, 2.0)
@@ -40,22 +40,20 @@ def run_dir(out: Path, latency_s: float) -> Path:
     return out / f"latency-{latency_s:g}"
 
 
-def _median(values: Sequence[float]) -> float | None:
-    return statistics.median(values) if values else None
-
-
 def figures(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
-    """What one cell (a latency, a setting, a strategy) of the sweep measured."""
-    wins = [r for r in rows if r["success"] == "True"]
+    """What one cell (a latency, a setting, a strategy) of the sweep measured: the bench table's
+    summary (``doremi_bt.bench_report.summarise``: success and time over seeds, aborts, latencies)
+    and the mean detector queries an episode."""
+    (summary,) = summarise(rows).values()
     return {
-        "episodes": len(rows),
-        "success": len(wins) / len(rows) if rows else None,
-        "wins": len(wins),
-        "time_s": statistics.mean(float(r["exec_time_s"]) for r in wins) if wins else None,
-        "aborts": sum(int(r["aborts"] or 0) for r in rows),
-        "false_aborts": sum(int(r["false_aborts"] or 0) for r in rows),
-        "reaction_s": _median([x for r in rows for x in json.loads(r["reaction_latencies_s"] or "[]")]),
-        "queries": statistics.mean(int(r["detector_queries"] or 0) for r in rows) if rows else None,
+        "episodes": summary.episodes,
+        "success": summary.success_mean / 100.0,
+        "wins": sum(1 for r in rows if r["success"] == "True"),
+        "time_s": summary.time_mean,
+        "aborts": summary.aborts,
+        "false_aborts": summary.false_aborts,
+        "reaction_s": statistics.median(summary.latencies_s) if summary.latencies_s else None,
+        "queries": statistics.mean(int(r["detector_queries"] or 0) for r in rows),
     }
 
 

@@ -100,7 +100,6 @@ class StepMonitor:
         *,
         since_s: float | None = None,
         want_s: float | None = None,
-        periodic: bool = True,
     ) -> Verdict | None:
         """The latest verdict on ``constraint`` about a frame from ``since_s`` on (its frame time is
         ``verdicts_frame_s``), or ``None`` while none has arrived; the detector is asked when a
@@ -110,13 +109,14 @@ class StepMonitor:
         also asked between periods when neither the arrived answers nor the one in flight judge a
         frame from ``want_s`` on; the query in flight is then dropped (cancelled, so one at most is
         awaited), since its older frame cannot answer what is wanted. Such extra queries leave the
-        periodic schedule where it was. ``periodic=False`` (the final check: one frame from the
-        skill's success on is all it needs) asks only for ``want_s``.
+        periodic schedule where it was. Once the skill has succeeded the periodic queries stop: the
+        final check needs one frame from that moment on, and ``want_s`` asks for it.
         """
         want_s = since_s if want_s is None else want_s
         now = self.now_s
         self._receive(now)
         due = self.next_due_s is None or now >= self.next_due_s - TIME_EPSILON_S
+        periodic = self.skill is None or self.skill.status != Status.SUCCESS
         if periodic and due and self._in_flight is None:
             self._query(now)
             start = now if self.next_due_s is None else self.next_due_s
@@ -212,9 +212,7 @@ class ConstraintCondition(py_trees.behaviour.Behaviour):  # type: ignore[misc]
         if skill is not None and skill.status == Status.SUCCESS and self._final_since_s is None:
             self._final_since_s = now  # the final check needs a frame from the skill's success on
         want_s = self._final_since_s if self._final_since_s is not None else self._since_s
-        verdict = self.monitor.verdict(
-            self.constraint, since_s=self._since_s, want_s=want_s, periodic=self._final_since_s is None
-        )
+        verdict = self.monitor.verdict(self.constraint, since_s=self._since_s, want_s=want_s)
         if verdict is None:
             self.feedback_message = f"awaiting a verdict on a frame from {self._since_s:.2f} s on"
             return Status.RUNNING

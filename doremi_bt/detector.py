@@ -131,13 +131,28 @@ def ask_detector(
 
 
 def detector_name(detector: Any) -> str:
-    """The detector's class name, looking through a ``TimedDetector`` or ``LaggedDetector``."""
-    while isinstance(detector, (TimedDetector, LaggedDetector)):
+    """The detector's class name, looking through wrappers (``TimedDetector``, ``LaggedDetector``)."""
+    while isinstance(detector, DetectorWrapper):
         detector = detector.inner
     return type(detector).__name__
 
 
-class TimedDetector:
+class DetectorWrapper:
+    """Base of detectors that wrap another (``inner``): its confirmations pass through, and its
+    name is the inner one's (``detector_name``)."""
+
+    def __init__(self, inner: Detector) -> None:
+        self.inner: Detector = inner
+
+    @property
+    def confirmations(self) -> Any:
+        return getattr(self.inner, "confirmations", 1)
+
+    def confirmations_for(self, constraint: Constraint) -> int:
+        return detector_confirmations(self.inner, constraint)
+
+
+class TimedDetector(DetectorWrapper):
     """Gives every ``detect`` call of ``inner`` a budget of ``timeout_s`` wall-clock seconds.
 
     The call runs in one worker thread (a daemon, the same thread every time, so a model's
@@ -151,7 +166,7 @@ class TimedDetector:
             raise ConfigError(f"detector timeout must be a number of seconds > 0, got {timeout_s!r}")
         if not (math.isfinite(timeout_s) and timeout_s > 0):
             raise ConfigError(f"detector timeout must be a finite number of seconds > 0, got {timeout_s!r}")
-        self.inner: Detector = inner
+        super().__init__(inner)
         self.timeout_s: float = float(timeout_s)
         self._requests: queue.Queue[tuple[Any, Sequence[Constraint]]] = queue.Queue()
         self._replies: queue.Queue[tuple[bool, Any]] = queue.Queue()
@@ -159,15 +174,8 @@ class TimedDetector:
         self._stuck: bool = False
 
     @property
-    def confirmations(self) -> Any:
-        return getattr(self.inner, "confirmations", 1)
-
-    @property
     def latency_s(self) -> Any:
         return getattr(self.inner, "latency_s", 0.0)
-
-    def confirmations_for(self, constraint: Constraint) -> int:
-        return detector_confirmations(self.inner, constraint)
 
     def _serve(self) -> None:
         while True:
@@ -203,7 +211,7 @@ class TimedDetector:
         return f"TimedDetector({self.inner!r}, timeout_s={self.timeout_s:g})"
 
 
-class LaggedDetector:
+class LaggedDetector(DetectorWrapper):
     """``inner``, whose answers about a frame arrive ``latency_s`` of sim time after that frame.
 
     The answers are computed on the frame asked about (what a slow model would say of it); the
@@ -216,15 +224,8 @@ class LaggedDetector:
             raise ConfigError(f"detector latency must be a number of seconds >= 0, got {latency_s!r}")
         if not (math.isfinite(latency_s) and latency_s >= 0):
             raise ConfigError(f"detector latency must be a finite number of seconds >= 0, got {latency_s!r}")
-        self.inner: Detector = inner
+        super().__init__(inner)
         self.latency_s: float = float(latency_s)
-
-    @property
-    def confirmations(self) -> Any:
-        return getattr(self.inner, "confirmations", 1)
-
-    def confirmations_for(self, constraint: Constraint) -> int:
-        return detector_confirmations(self.inner, constraint)
 
     def detect(self, observation: Any, constraints: Sequence[Constraint]) -> Any:
         return self.inner.detect(observation, constraints)

@@ -100,35 +100,37 @@ def make_detector(spec: str, task: Task, world: World, rng: np.random.Generator)
     return detector
 
 
+def _seconds_and_spec(argument: str, name: str, zero_ok: bool, example: str) -> tuple[float, str]:
+    """``"S:SPEC"`` of a wrapping detector (``timed``, ``lagged``) as (S, SPEC), or a one-line error."""
+    seconds, sep, inner_spec = argument.partition(":")
+    try:
+        value = float(seconds)
+    except ValueError:
+        value = math.nan
+    if (
+        not sep
+        or not inner_spec.strip()
+        or not (math.isfinite(value) and (value > 0 or (zero_ok and value == 0)))
+    ):
+        bound = ">= 0" if zero_ok else "> 0"
+        raise ConfigError(
+            f"detector '{name}:{argument}' must look like '{name}:SECONDS:DETECTOR' with SECONDS {bound}, "
+            f"e.g. '{example}'"
+        )
+    return value, inner_spec
+
+
 def make_lagged_detector(argument: str, task: Any, world: Any, rng: Any) -> LaggedDetector:
     """The ``lagged`` detector: ``"S:SPEC"``, the detector ``SPEC`` whose answers arrive S s of sim
     time after the frame they judge, e.g. ``--detector lagged:1:oracle`` (``--detector-latency 1``)."""
-    seconds, sep, inner_spec = argument.partition(":")
-    try:
-        latency_s = float(seconds)
-    except ValueError:
-        latency_s = math.nan
-    if not sep or not inner_spec.strip() or not (math.isfinite(latency_s) and latency_s >= 0):
-        raise ConfigError(
-            f"detector 'lagged:{argument}' must look like 'lagged:SECONDS:DETECTOR' with SECONDS >= 0, "
-            f"e.g. 'lagged:0.5:oracle'"
-        )
+    latency_s, inner_spec = _seconds_and_spec(argument, "lagged", True, "lagged:0.5:oracle")
     return LaggedDetector(make_detector(inner_spec, task, world, rng), latency_s)
 
 
 def make_timed_detector(argument: str, task: Any, world: Any, rng: Any) -> TimedDetector:
     """The ``timed`` detector: ``"S:SPEC"``, the detector ``SPEC`` with a budget of S s per call,
     e.g. ``--detector timed:2:vlm``."""
-    seconds, sep, inner_spec = argument.partition(":")
-    try:
-        timeout_s = float(seconds)
-    except ValueError:
-        timeout_s = math.nan
-    if not sep or not inner_spec.strip() or not (math.isfinite(timeout_s) and timeout_s > 0):
-        raise ConfigError(
-            f"detector 'timed:{argument}' must look like 'timed:SECONDS:DETECTOR' with SECONDS > 0, "
-            f"e.g. 'timed:2:oracle'"
-        )
+    timeout_s, inner_spec = _seconds_and_spec(argument, "timed", False, "timed:2:oracle")
     return TimedDetector(make_detector(inner_spec, task, world, rng), timeout_s)
 
 

@@ -87,12 +87,9 @@ class Strategy:
     def configure(self, **options: Any) -> None:
         """Take strategy options; the base accepts none, a subclass names its own."""
         if options:
-            accepted = [
-                name
-                for name, parameter in inspect.signature(self.configure).parameters.items()
-                if parameter.kind is inspect.Parameter.KEYWORD_ONLY
-                or (parameter.kind is inspect.Parameter.POSITIONAL_OR_KEYWORD)
-            ]
+            named = (inspect.Parameter.KEYWORD_ONLY, inspect.Parameter.POSITIONAL_OR_KEYWORD)
+            parameters = inspect.signature(self.configure).parameters.values()
+            accepted = [p.name for p in parameters if p.kind in named]
             raise ConfigError(
                 f"strategy {self.name!r} does not take the option(s) {sorted(options)}; "
                 f"accepted: {', '.join(accepted) or 'none'}"
