@@ -3,6 +3,10 @@
 The frame is rendered once (rendering is the world's cost, not the detector's); each repeat runs
 the detector's whole path — image preprocessing, one vision pass, one batched language-model pass,
 Yes/No scoring. Run: .venv/bin/python benchmarks/bench_vlm.py [--model DIR] [--threads 1] [--views 2]
+
+This machine's speed varies about 3x from day to day, so the same run also times a fixed torch
+workload (``reference_ms``: 24 float32 256 x 256 matrix products on the same threads) and prints the
+detector's time as a multiple of it, which compares across days.
 """
 
 from __future__ import annotations
@@ -28,6 +32,22 @@ CONSTRAINTS = (
 TARGET_MS = 10.0
 
 
+def reference_ms(repeats: int) -> float:
+    """Median time of a fixed workload: 24 products of 256 x 256 float32 matrices."""
+    import torch
+
+    generator = torch.Generator().manual_seed(0)
+    a = torch.randn(256, 256, generator=generator) / 16
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        x = a
+        for _ in range(24):
+            x = x @ a
+        times.append((time.perf_counter() - start) * 1e3)
+    return statistics.median(times)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--model", default=str(BUNDLED_WEIGHTS))
@@ -47,11 +67,15 @@ def main() -> None:
     for _ in range(10):  # warm-up
         detector.detect(frame, CONSTRAINTS)
     times_ms = []
-    for _ in range(args.repeats):
+    reference = []
+    for i in range(args.repeats):  # the reference interleaved, so both see the same machine
         start = time.perf_counter()
         detector.detect(frame, CONSTRAINTS)
         times_ms.append((time.perf_counter() - start) * 1e3)
+        if i % 10 == 0:
+            reference.append(reference_ms(3))
     times_ms.sort()
+    reference_median = statistics.median(reference)
     median = statistics.median(times_ms)
     p90 = times_ms[int(0.9 * len(times_ms)) - 1]
     print(
@@ -60,6 +84,10 @@ def main() -> None:
         f"min {times_ms[0]:.2f} ms "
         f"over {args.repeats} calls "
         f"(target <= {TARGET_MS:.0f} ms: {'met' if median <= TARGET_MS else 'missed'})"
+    )
+    print(
+        f"fixed reference (24 matrix products 256x256, same threads): median {reference_median:.2f} ms; "
+        f"the detector's median is {median / reference_median:.2f}x the reference"
     )
 
 

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from doremi_bt.errors import ConfigError
+from doremi_bt.vlm.colours import FIXTURE_RGB, NAMED_COLOURS
 from robots.ik import IK_BACKENDS
 
 PHYSICS_HZ = 240  # [Hz]
@@ -54,20 +55,12 @@ HOME_Q.setflags(write=False)
 TOOL_DOWN_ROTATION = np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 TOOL_DOWN_ROTATION.setflags(write=False)
 
+# The blocks are drawn in the detector's named colours (orange, purple, pink and cyan are
+# colours its training images never show: stacks of them test grounding, not memorised pairs).
 BLOCK_COLORS: dict[str, tuple[float, float, float, float]] = {
-    "brown": (0.55, 0.35, 0.17, 1.0),
-    "red": (0.85, 0.12, 0.10, 1.0),
-    "green": (0.15, 0.65, 0.20, 1.0),
-    "blue": (0.12, 0.30, 0.85, 1.0),
-    "yellow": (0.95, 0.85, 0.10, 1.0),
-    # Colours the bundled detector's training never saw (doremi_bt.vlm.dataset.COLORS is the
-    # five above): stacks of them test grounding rather than memorised colour pairs.
-    "orange": (0.95, 0.50, 0.05, 1.0),
-    "purple": (0.50, 0.20, 0.70, 1.0),
-    "pink": (0.95, 0.55, 0.75, 1.0),
-    "cyan": (0.10, 0.75, 0.80, 1.0),
+    word: (*rgb, 1.0) for word, rgb in NAMED_COLOURS.items()
 }
-FIXTURE_RGBA = (0.75, 0.75, 0.78, 1.0)
+FIXTURE_RGBA = (*FIXTURE_RGB, 1.0)
 ARM_RGBA = (0.55, 0.62, 0.72, 1.0)
 TOOL_RGBA = (0.25, 0.25, 0.28, 1.0)
 KNOCK_KINDS: tuple[str, ...] = ("push", "topple")

@@ -105,7 +105,10 @@ class MoveBy(MoveTool):
     """Move the tool tip by ``offset_m`` (x, y, z) from where it is when the block starts."""
 
     def __init__(
-        self, world: ArmWorld, offset_m: Sequence[float] | np.ndarray, what: str = "moving",
+        self,
+        world: ArmWorld,
+        offset_m: Sequence[float] | np.ndarray,
+        what: str = "moving",
         min_duration_s: float = VERTICAL_MIN_S,
     ) -> None:
         offset = np.asarray(offset_m, dtype=float)

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Sequence
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -31,6 +32,7 @@ from doremi_bt.vlm.dataset import (
     Question,
     SceneSet,
 )
+from robots.arm_scene_looks import Look, apply_look, draw_look, place_camera
 from robots.arm_world import (
     BLOCK_HALF_M,
     FIXTURE_NAME,
@@ -169,9 +171,10 @@ class RandomScenes:
 
     def __init__(self, config: DatasetConfig) -> None:
         self.config = config
-        self.rng = np.random.default_rng([config.seed, SPLIT_SEED_OFFSET[config.split]])
+        self.rng = np.random.default_rng([config.seed, SPLIT_SEED_OFFSET[config.split], config.shard])
         self.world = ArmWorld(ArmWorldConfig(block_colors=COLORS, camera_size_px=config.image_size_px))
-        self.world.reset(np.random.default_rng([config.seed, SPLIT_SEED_OFFSET[config.split], 1]))
+        streams = [config.seed, SPLIT_SEED_OFFSET[config.split], 1, config.shard]
+        self.world.reset(np.random.default_rng(streams))
 
     def close(self) -> None:
         self.world.close()
@@ -304,13 +307,26 @@ class RandomScenes:
             )
             world.attach_to_suction(f"{held} block")
 
-    def render(
-        self, index: int, split: str, rng: np.random.Generator, per_scene: int
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[Question]]:
+    def render(self, index: int, split: str, rng: np.random.Generator, per_scene: int) -> Frame:
+        look = draw_look(self.config.palette, rng)
+        jittered = place_camera(self.world, self.config.camera_jitter, rng)
         present, scene = self._place_scene()
         world = self.world
+        apply_look(world, look)
         questions = label_questions(world, index, present, split, rng, per_scene, hard_hints=scene)
-        return world.render_rgb(), mask_row(world), support_row(world, split), questions
+        return Frame(world, split, [replace(q, text=look.rename(q.text)) for q in questions], look, jittered)
+
+
+class Frame:
+    """One labelled image: the camera's picture, its mask, supports, questions and look."""
+
+    def __init__(self, world: ArmWorld, split: str, questions: list[Question], look: Look, jittered: bool):
+        self.image = world.render_rgb()
+        self.mask = mask_row(world)
+        self.supports = support_row(world, split)
+        self.questions = questions
+        self.look = look
+        self.jittered = jittered
 
 
 class _FrameRecorder:
@@ -333,7 +349,7 @@ class EpisodeFrames:
 
     def __init__(self, config: DatasetConfig) -> None:
         self.config = config
-        self.rng = np.random.default_rng([config.seed, SPLIT_SEED_OFFSET[config.split], 2])
+        self.rng = np.random.default_rng([config.seed, SPLIT_SEED_OFFSET[config.split], 2, config.shard])
         self.episodes = 0
 
     def _colours(self, count: int) -> list[str]:
@@ -366,30 +382,28 @@ class EpisodeFrames:
         seed = int(rng.integers(0, 2**31 - 1))
         return RunSpec(task=task, strategy="doremi", seed=seed, detector=detector, task_options=options)
 
-    def collect(
-        self, count: int, first_index: int
-    ) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray], list[Question]]:
+    def collect(self, count: int, first_index: int) -> list[Frame]:
         from doremi_bt.runner import build_episode
 
-        images: list[np.ndarray] = []
-        masks: list[np.ndarray] = []
-        supports: list[np.ndarray] = []
-        questions: list[Question] = []
+        frames: list[Frame] = []
         split, per_scene = self.config.split, self.config.questions_per_scene
+        look, jittered = draw_look("named", self.rng), False
 
         def keep(observation: Any, asked: list[str]) -> None:
-            if len(images) >= count or self.rng.random() >= EPISODE_KEEP_PROB:
+            if len(frames) >= count or self.rng.random() >= EPISODE_KEEP_PROB:
                 return
             world = observation.world
             present = [c for c in (colour_of(n) for n in world.block_names()) if c is not None]
-            index = first_index + len(images)
-            images.append(observation.rgb)
-            masks.append(mask_row(world))
-            supports.append(support_row(world, split))
-            questions.extend(label_questions(world, index, present, split, self.rng, per_scene, asked=asked))
+            index = first_index + len(frames)
+            questions = label_questions(world, index, present, split, self.rng, per_scene, asked=asked)
+            renamed = [replace(q, text=look.rename(q.text)) for q in questions]
+            frames.append(Frame(world, split, renamed, look, jittered))
 
-        while len(images) < count:
+        while len(frames) < count:
             episode, _ = build_episode(self._spec())
+            look = draw_look(self.config.palette, self.rng)
+            jittered = place_camera(episode.world, self.config.camera_jitter, self.rng)
+            apply_look(episode.world, look)
             try:
                 episode.detector = _FrameRecorder(episode.detector, keep)
                 episode.build()
@@ -397,35 +411,35 @@ class EpisodeFrames:
             finally:
                 episode.world.close()
             self.episodes += 1
-        return images, masks, supports, questions
+        return frames
 
 
 def generate_arm_scenes(config: DatasetConfig) -> SceneSet:
     """``config.scenes`` random layouts, then ``config.episode_frames`` loop frames (deterministic)."""
-    size = config.image_size_px
-    images = np.zeros((config.scenes + config.episode_frames, size, size, 3), dtype=np.uint8)
-    masks = np.zeros(images.shape[:3], dtype=np.int8)
-    supports = np.zeros((len(images), len(COLORS)), dtype=np.int64)
-    questions: list[Question] = []
+    frames: list[Frame] = []
     if config.scenes:
         scenes = RandomScenes(config)
         try:
-            for index in range(config.scenes):
-                images[index], masks[index], supports[index], asked = scenes.render(
-                    index, config.split, scenes.rng, config.questions_per_scene
-                )
-                questions += asked
+            frames = [
+                scenes.render(index, config.split, scenes.rng, config.questions_per_scene)
+                for index in range(config.scenes)
+            ]
         finally:
             scenes.close()
     if config.episode_frames:
-        frames = EpisodeFrames(config)
-        kept = frames.collect(config.episode_frames, config.scenes)
-        images[config.scenes :] = np.stack(kept[0])
-        masks[config.scenes :] = np.stack(kept[1])
-        supports[config.scenes :] = np.stack(kept[2])
-        questions += kept[3]
+        frames += EpisodeFrames(config).collect(config.episode_frames, config.scenes)
     sources = np.array(["scene"] * config.scenes + ["episode"] * config.episode_frames)
-    return SceneSet(images, masks, supports, questions, config, sources)
+    return SceneSet(
+        np.stack([f.image for f in frames]),
+        np.stack([f.mask for f in frames]),
+        np.stack([f.supports for f in frames]),
+        [q for f in frames for q in f.questions],
+        config,
+        sources,
+        np.stack([f.look.rgb for f in frames]).astype(np.float32),
+        np.array([f.jittered for f in frames], dtype=bool),
+        np.array([f.look.palette for f in frames]),
+    )
 
 
 def _pick(pool: list[Question], count: int, rng: np.random.Generator, prefer_hard: bool) -> list[Question]:

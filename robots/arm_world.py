@@ -12,7 +12,8 @@ The constants and :class:`ArmWorldConfig` live in :mod:`robots.arm_config`, the 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pybullet as p
@@ -452,7 +453,23 @@ class ArmWorld(PybulletWorld[_ArmStreams]):
     def record_disturbance(self, kind: str, obj: str, description: str, skipped: str = "") -> None:
         self.disturbances.append(Disturbance(self.time_s, kind, obj, description, skipped))
 
+    def set_block_rgb(self, name: str, rgb: Sequence[float]) -> None:
+        """Draw a block in another colour until the next reset (scene sets randomise colours)."""
+        self._require_reset()
+        if not self.is_block(name):
+            raise ConfigError(f"{name!r} is not a block; accepted: {list(self._block_names)}")
+        rgba = (*(float(c) for c in rgb), 1.0)
+        p.changeVisualShape(self._body(name), -1, rgbaColor=rgba, physicsClientId=self._cid)
+        self._changed()
+
     # ------------------------------------------------------------------ camera
+    def set_camera(self, eye_m: Sequence[float], target_m: Sequence[float]) -> None:
+        """Move the detector camera (scene sets jitter it); ``reset`` does not move it back."""
+        self._camera = replace(
+            self._camera, eye_m=tuple(float(v) for v in eye_m), target_m=tuple(float(v) for v in target_m)
+        )
+        self._changed()
+
     def render_rgb(self) -> np.ndarray:
         """Third-person camera image, (H, W, 3) uint8, TinyRenderer; rendered once per physics
         state, read-only (copy it to draw on it)."""

@@ -17,7 +17,8 @@ physics when dropped. Tables are receptacles for objects but do not collide with
 which must keep running around them while it picks or puts down.
 
 The constants and scene specs live in :mod:`robots.humanoid_config`, the scene building in
-:mod:`robots.humanoid_scene_builder`; both are re-exported here for the code that imports them.
+:mod:`robots.humanoid_scene_builder`, the cameras and the observation in
+:mod:`robots.humanoid_views`; they are re-exported here for the code that imports them.
 """
 
 from __future__ import annotations
@@ -56,13 +57,13 @@ from robots.humanoid_gait import Orbit
 from robots.humanoid_scene_builder import (
     HumanoidBody,
     configure_physics,
-    head_camera_view,
     load_humanoid,
     make_ground,
     make_object,
     make_obstacle,
     make_place,
 )
+from robots.humanoid_views import HumanoidCameras, HumanoidObservation
 from robots.locomotion import (
     ACTION_DIM,
     JOINT_POWER,
@@ -72,7 +73,7 @@ from robots.locomotion import (
     WalkCommand,
 )
 from robots.policy_loading import load_policy
-from robots.pybullet_world import CameraObservation, PybulletWorld
+from robots.pybullet_world import PybulletWorld
 
 __all__ = [
     "CONTROL_DT_S",
@@ -109,11 +110,7 @@ class _Obstacle:
     hit: bool = False
 
 
-class HumanoidObservation(CameraObservation):
-    """What the world looks like now; ``.rgb`` renders the head camera on first access."""
-
-
-class HumanoidWorld(PybulletWorld[_HumanoidStreams]):
+class HumanoidWorld(HumanoidCameras, PybulletWorld[_HumanoidStreams]):
     """The humanoid, its places, objects and obstacles. Call :meth:`reset` before anything else."""
 
     control_dt_s: float = CONTROL_DT_S
@@ -143,6 +140,7 @@ class HumanoidWorld(PybulletWorld[_HumanoidStreams]):
         self._carrier = CarryAssistant(self._cid, self._body.robot, self._objects)
         self._pending = pending
         self.falls = 0
+        self._forget_views()
 
     # ------------------------------------------------------------------ lifecycle
     def __repr__(self) -> str:
@@ -249,6 +247,7 @@ class HumanoidWorld(PybulletWorld[_HumanoidStreams]):
                 self._record("drop", "(carried)", "scripted drop", "nothing was carried")
         p.stepSimulation(physicsClientId=cid)
         self._step_index += 1
+        self._forget_views()
         self._feet_contact = tuple(  # type: ignore[assignment]
             1.0
             if p.getContactPoints(self._body.robot, self._ground, linkIndexA=f, physicsClientId=cid)
@@ -341,6 +340,7 @@ class HumanoidWorld(PybulletWorld[_HumanoidStreams]):
         self._require_reset()
         for j, q, qd in zip(self._body.joints, positions_rad, velocities_rad_s, strict=True):
             p.resetJointState(self._body.robot, j, float(q), float(qd), physicsClientId=self._cid)
+        self._forget_views()
 
     def set_torso_pose(
         self,
@@ -354,6 +354,7 @@ class HumanoidWorld(PybulletWorld[_HumanoidStreams]):
         orientation = p.getQuaternionFromEuler(rpy_rad, physicsClientId=cid)
         p.resetBasePositionAndOrientation(self._body.robot, position_m, orientation, physicsClientId=cid)
         p.resetBaseVelocity(self._body.robot, linearVelocity=velocity_m_s, physicsClientId=cid)
+        self._forget_views()
 
     # ------------------------------------------------------------------ commands
     @property
@@ -402,6 +403,7 @@ class HumanoidWorld(PybulletWorld[_HumanoidStreams]):
             self._record("pick_failure", name, f"the pick of {name} missed")
             return False
         self._carrier.lift(name, self._torso())
+        self._forget_views()
         return True
 
     def place_held(self, receptacle: str) -> str:
@@ -410,11 +412,13 @@ class HumanoidWorld(PybulletWorld[_HumanoidStreams]):
         place = self.check_place(receptacle)
         if self._carrier.held is None:
             raise WorldError(f"cannot put anything on {receptacle!r}: the hands are empty")
+        self._forget_views()  # the object is set down below, before anything renders again
         return self._carrier.set_down(place)
 
     def drop_held(self, reason: str = "dropped") -> None:
         """Let go of the carried object: it falls to the floor beside the humanoid."""
         name = self._carrier.let_fall(self._torso())
+        self._forget_views()
         if name is not None:
             self._record("drop", name, f"{name} {reason}")
 
@@ -479,17 +483,6 @@ class HumanoidWorld(PybulletWorld[_HumanoidStreams]):
         if self._obstacles or self._pending.obstacle_x_m:
             sentences += ["There is no obstacle in front", *OBSTACLE_SIDE_SENTENCES]
         return [Constraint(s) for s in sentences]
-
-    # ------------------------------------------------------------------ camera
-    def render_rgb(self) -> np.ndarray:
-        """First-person head camera, (H, W, 3) uint8, TinyRenderer."""
-        self._require_reset()
-        view = head_camera_view(self.torso_position(), self.yaw_rad(), self.config.camera_size_px)
-        return self._render_view_rgb(view)
-
-    def observe(self) -> HumanoidObservation:
-        self._require_reset()
-        return HumanoidObservation(self)
 
     # ------------------------------------------------------------------ helpers
     def _record(self, kind: str, obj: str, description: str, skipped: str = "") -> None:

@@ -29,12 +29,15 @@ class Push(ArmSkill):
         obj, way = self.args[0], np.array([*DIRECTIONS[self.args[1]], 0.0])
         start = self.world.object_position(obj) - way * (BLOCK_HALF_M + 0.02)  # 2 cm behind its face
         start[2] = BLOCK_HALF_M  # the tip at the block's mid-height
-        return MotionSequence(self.world, [
-            MoveTool(self.world, start + 0.08 * UP, f"above the far side of {obj}"),
-            MoveTool(self.world, start, f"down beside {obj}", 0.3),
-            MoveBy(self.world, way * PUSH_M, f"pushing {obj} to the {self.args[1]}", 0.5),
-            MoveBy(self.world, 0.08 * UP, "lifting clear"),
-        ])
+        return MotionSequence(
+            self.world,
+            [
+                MoveTool(self.world, start + 0.08 * UP, f"above the far side of {obj}"),
+                MoveTool(self.world, start, f"down beside {obj}", 0.3),
+                MoveBy(self.world, way * PUSH_M, f"pushing {obj} to the {self.args[1]}", 0.5),
+                MoveBy(self.world, 0.08 * UP, "lifting clear"),
+            ],
+        )
 
 
 PUSH_SKILLS = SkillRegistry([Push], name="push")  # what a task merges (docs/skills.md)

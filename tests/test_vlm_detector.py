@@ -358,7 +358,7 @@ def test_the_train_command_defaults_are_the_train_configs() -> None:
     assert {"vision_steps", "language_steps", "joint_steps", "batch_images", "joint_lr"} <= set(shared)
     for name in shared:
         assert args[name] == getattr(recipe, name), name
-    assert recipe.vision_steps == 12000  # the first run of the bundled weights' recipe (docs/vlm.md)
+    assert recipe.vision_steps == 9000 and recipe.threads == 2  # the bundled weights' recipe (docs/vlm.md)
 
 
 @pytest.mark.parametrize(
@@ -414,7 +414,8 @@ def test_a_few_training_steps_write_a_loadable_detector(
 
 @pytest.mark.skipif(not (BUNDLED_WEIGHTS / "config.json").is_file(), reason="no bundled weights")
 def test_bundled_detector_reads_a_real_camera_frame() -> None:
-    from doremi_bt.vlm.detector import BUNDLED_VIEWS, default_views, make_bundled_detector
+    from doremi_bt.vlm.bundled import make_bundled_detector
+    from doremi_bt.vlm.detector import BUNDLED_VIEWS, default_views
     from robots.arm_world import ArmWorld, ArmWorldConfig
 
     detector = make_bundled_detector("")
@@ -451,17 +452,24 @@ def test_confirm_is_read_by_the_conditions_and_no_verdict_is_held_back() -> None
 
 def test_words_the_bundled_detector_never_learned_are_refused_not_guessed() -> None:
     from doremi_bt.runner import make_task
-    from doremi_bt.vlm.detector import make_bundled_detector
+    from doremi_bt.vlm.bundled import make_bundled_detector, vocabulary
 
-    # A stack with a colour its training never saw: refused before the episode, naming the word.
-    with pytest.raises(ConfigError, match=r"vocabulary has no 'purple'.*knows: .*brown"):
-        make_bundled_detector("", task=make_task("stack", {"order": "purple,red,green"}))
-    with pytest.raises(ConfigError, match=r"vocabulary has no 'box'"):
+    # A colour is accepted exactly when the bundled weights have its word, and refused, named, if not.
+    words = vocabulary(BUNDLED_WEIGHTS)
+    for colour in ("purple", "cyan", "orange"):
+        task = make_task("stack", {"order": f"{colour},red,green"})
+        if colour in words:
+            make_bundled_detector("", task=task)
+        else:
+            with pytest.raises(ConfigError, match=rf"vocabulary has no {colour!r}.*knows: .*brown"):
+                make_bundled_detector("", task=task)
+    # A task whose objects it has no words for is refused before the episode, naming the word.
+    with pytest.raises(ConfigError, match=r"vocabulary has no 'box'.*knows: .*brown"):
         make_bundled_detector("", task=make_task("move-box", {}))
     known = make_bundled_detector("", task=make_task("stack", {"order": "yellow,blue,red"}))
     # A question built on the fly is refused at the call, never answered about an unknown word.
-    with pytest.raises(DetectorError, match=r"no 'cyan'"):
-        known.detect(np.zeros((128, 128, 3), np.uint8), [Constraint("the cyan block is on the red block")])
+    with pytest.raises(DetectorError, match=r"no 'magenta'"):
+        known.detect(np.zeros((128, 128, 3), np.uint8), [Constraint("the magenta block is on the red block")])
 
 
 def test_the_arm_world_offers_colours_the_detector_never_saw() -> None:

@@ -14,7 +14,11 @@ from skills.push import PUSH_SKILLS, Push
 
 # 1. The contract: built without a world, ticked in a selector on the arm world, aborted from outside.
 with make_task("stack", {}).make_world(np.random.default_rng(0)) as world:
-    print(check_skill(Push, args=("red block", "left"), world=world, step_world=lambda w: w.step(), max_ticks=80))
+    print(
+        check_skill(
+            Push, args=("red block", "left"), world=world, step_world=lambda w: w.step(), max_ticks=80
+        )
+    )
 
 # 2. Registration: an installed package declares the entry point (see docs/skills.md); in-process:
 SKILLS.register("stack", PUSH_SKILLS)

@@ -47,7 +47,9 @@ def test_push_conforms_and_refuses_an_unknown_direction(task_world):
 
 def test_the_plugin_ticks_a_symbolic_tree(symbolic_episode, ticks):
     plan = "(1) Pick the red block, [Constraint: The robot is holding red block],"
-    episode = symbolic_episode(plan, detector=ScriptedDetector(fail_from_s={"The robot is holding red block": 0.5}))
+    episode = symbolic_episode(
+        plan, detector=ScriptedDetector(fail_from_s={"The robot is holding red block": 0.5})
+    )
     pick = node(episode, "pick(red block)")
     ticks(episode, 11)  # 11. t=0.50  holding? No -> pick INVALID -> Replan R, plan swapped
     assert pick.status == Status.INVALID

@@ -23,7 +23,12 @@ def add_commands(subparsers: Any) -> None:
     detector = subparsers.add_parser("detector", help="build, train, evaluate and fine-tune the VLM detector")
     commands = detector.add_subparsers(dest="detector_command", required=True)
 
-    dataset = commands.add_parser("dataset", help="render labelled arm-world scenes with questions")
+    dataset = commands.add_parser("dataset", help="render labelled scenes with questions (arm or humanoid)")
+    dataset.add_argument(
+        "--world",
+        default="arm",
+        help="arm | humanoid: the doremi_bt.scene_sets generator that renders the set",
+    )
     dataset.add_argument("--out", default=DEFAULT_TRAIN_SET, help="the .npz to write")
     dataset.add_argument("--scenes", type=int, default=12000, help="random layouts")
     dataset.add_argument(
@@ -35,6 +40,20 @@ def add_commands(subparsers: Any) -> None:
     dataset.add_argument("--seed", type=int, default=0)
     dataset.add_argument("--image-size-px", type=int, default=DEFAULT_IMAGE_SIZE_PX)
     dataset.add_argument("--questions-per-scene", type=int, default=8)
+    dataset.add_argument(
+        "--palette",
+        default=None,
+        help="named | mixed (half the images in random colours) | unseen (held-out split: colours "
+        "training never shows); default: mixed for an arm train set, else named",
+    )
+    dataset.add_argument(
+        "--camera-jitter",
+        type=float,
+        default=None,
+        help="share of images seen by a camera moved up to 3 deg and 2 cm; "
+        "default: 0.25 for train, 0 for heldout",
+    )
+    dataset.add_argument("--workers", type=int, default=1, help="processes rendering parts of the set")
 
     train = commands.add_parser("train", help="train the small BLIP-2 from scratch (staged)")
     train.add_argument(
@@ -63,7 +82,9 @@ def add_commands(subparsers: Any) -> None:
 
     evaluate = commands.add_parser("eval", help="accuracy and TP/FN/FP/TN on a scene set")
     evaluate.add_argument("--model", default=None, help="checkpoint folder (default: the bundled weights)")
-    evaluate.add_argument("--scenes", default=DEFAULT_HELDOUT_SET)
+    evaluate.add_argument(
+        "--scenes", default=DEFAULT_HELDOUT_SET, help="a scene set, or several comma-separated (one table)"
+    )
     evaluate.add_argument("--threshold", type=float, default=0.5)
     evaluate.add_argument("--threads", type=int, default=1)
     evaluate.add_argument(
@@ -86,11 +107,21 @@ def add_commands(subparsers: Any) -> None:
     finetune.add_argument("--lr", type=float, default=2e-3)
     finetune.add_argument("--seed", type=int, default=0)
     finetune.add_argument("--threads", type=int, default=1)
+    finetune.add_argument(
+        "--task",
+        default=None,
+        help="adapt and judge on one task's questions only (humanoid sets: move-box, ...)",
+    )
 
 
 def _dataset(args: argparse.Namespace) -> int:
+    from doremi_bt.registry import SCENE_SETS
     from doremi_bt.vlm.dataset import DatasetConfig, generate_scenes
 
+    SCENE_SETS.get(args.world)  # an unknown world is a one-line error naming the known ones, up front
+    training = args.split == "train"
+    # Random block colours are the arm's; the humanoid world draws its own (named only).
+    default_palette = "mixed" if training and args.world == "arm" else "named"
     config = DatasetConfig(
         scenes=args.scenes,
         image_size_px=args.image_size_px,
@@ -98,9 +129,11 @@ def _dataset(args: argparse.Namespace) -> int:
         split=args.split,
         questions_per_scene=args.questions_per_scene,
         episode_frames=args.episode_frames,
+        palette=args.palette if args.palette is not None else default_palette,
+        camera_jitter=args.camera_jitter if args.camera_jitter is not None else (0.25 if training else 0.0),
     )
     start = time.perf_counter()
-    scenes = generate_scenes(config)
+    scenes = generate_scenes(config, world=args.world, workers=args.workers)
     path = scenes.save(args.out)
     labels = [q.label for q in scenes.questions]
     hard = sum(q.hard for q in scenes.questions)
@@ -153,7 +186,7 @@ def _eval(args: argparse.Namespace) -> int:
     DetectorOptions(views=views)  # the detector's check: a clear error before anything loads
     torch.set_num_threads(args.threads)
     folder = check_model_folder(_model_dir(args.model))
-    scenes = SceneSet.load(args.scenes)
+    scenes = SceneSet.load_many(args.scenes)
     model = Blip2ForConditionalGeneration.from_pretrained(folder, local_files_only=True)
     tokenizer = AutoTokenizer.from_pretrained(folder, local_files_only=True)
     processor = AutoImageProcessor.from_pretrained(folder, local_files_only=True)
@@ -180,6 +213,7 @@ def _finetune(args: argparse.Namespace) -> int:
         lr=args.lr,
         seed=args.seed,
         threads=args.threads,
+        task=args.task,
     )
     result = finetune(config)
     print("before fine-tuning:")

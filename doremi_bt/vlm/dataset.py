@@ -11,7 +11,11 @@ is judged on in the loop. Every scene carries:
   stacks, hovering, beside, the wrong block held) preferred over easy ones.
 
 Splits differ in their layouts (disjoint seeds) and in colour pairs: ``HELDOUT_ON_PAIRS`` are
-never stacked or asked about in the train split.
+never stacked or asked about in the train split. A scene's blocks are five *slots* named by
+``COLORS``; the palette says how each image draws them: in their named colours, in random colours
+far from every named one (``doremi_bt.vlm.colours``; the questions still name the slots, and
+training reads each slot's colour from ``block_rgb``), or, in the held-out split only, in named
+colours the training never shows, with the questions naming the colours drawn.
 """
 
 from __future__ import annotations
@@ -23,8 +27,9 @@ from pathlib import Path
 import numpy as np
 
 from doremi_bt.errors import ConfigError
+from doremi_bt.vlm.colours import SEEN_COLOURS, colour_rgb
 
-COLORS: tuple[str, ...] = ("brown", "red", "green", "blue", "yellow")
+COLORS: tuple[str, ...] = SEEN_COLOURS  # the slots of a scene set's blocks
 SPLITS: tuple[str, ...] = ("train", "heldout")
 # (top, bottom) colour pairs kept out of training; the arm tasks' default pairs are not among them.
 HELDOUT_ON_PAIRS: frozenset[tuple[str, str]] = frozenset(
@@ -36,6 +41,12 @@ QUESTION_KINDS: tuple[str, ...] = ("holding", "on", "in_fixture", "on_table")
 OFF_CAMERA_M = (3.0, 0.0, 0.5)  # [m] behind the camera: where absent blocks wait
 SPLIT_SEED_OFFSET = {"train": 0, "heldout": 1_000_003}
 DEFAULT_IMAGE_SIZE_PX = 128  # the arm world's camera default (robots.arm_world.CAMERA_SIZE_PX)
+# named: the slots' own colours; mixed: half the images in random colours (training);
+# unseen: named colours including ones the training never shows (held-out split only).
+PALETTES: tuple[str, ...] = ("named", "mixed", "unseen")
+IMAGE_PALETTES: tuple[str, ...] = ("named", "random", "unseen")  # what one image was drawn with
+CAMERA_JITTER_DEG = 3.0  # [deg] a jittered camera's yaw and pitch, each uniform in +-this
+CAMERA_JITTER_M = 0.02  # [m] and its position, each axis uniform in +-this
 
 
 @dataclass(frozen=True)
@@ -50,6 +61,9 @@ class DatasetConfig:
     split: str = "train"
     questions_per_scene: int = 8  # half yes, half no where the scene allows
     episode_frames: int = 0
+    palette: str = "named"
+    camera_jitter: float = 0.0  # share of images (episodes, for loop frames) seen by a moved camera
+    shard: int = 0  # which part of a set rendered in parts (generate_scenes): its own random streams
 
     def __post_init__(self) -> None:
         if not isinstance(self.scenes, int) or self.scenes < 0:
@@ -64,6 +78,13 @@ class DatasetConfig:
             raise ConfigError(f"split={self.split!r}; accepted: {list(SPLITS)}")
         if not isinstance(self.questions_per_scene, int) or not 2 <= self.questions_per_scene <= 32:
             raise ConfigError(f"questions_per_scene={self.questions_per_scene!r}; accepted: 2..32")
+        if self.palette not in PALETTES:
+            raise ConfigError(f"palette={self.palette!r}; accepted: {list(PALETTES)}")
+        if self.palette == "unseen" and self.split == "train":
+            raise ConfigError("palette='unseen' is for the heldout split: training never shows those colours")
+        jitter = self.camera_jitter
+        if not isinstance(jitter, int | float) or not 0.0 <= jitter <= 1.0:
+            raise ConfigError(f"camera_jitter={jitter!r}; accepted: a share 0..1")
 
 
 @dataclass(frozen=True)
@@ -81,7 +102,8 @@ class Question:
 class SceneSet:
     """Images (N, H, W, 3) uint8, object masks (N, H, W) int8, support classes (N, len(COLORS)),
     the questions on them, and where each image came from. A mask pixel is the index of the
-    block's colour in ``COLORS``, ``len(COLORS)`` for the fixture, or -1."""
+    block's slot in ``COLORS``, ``len(COLORS)`` for the fixture, or -1. Per image, too: each
+    slot's drawn colour (N, len(COLORS), 3), whether the camera was moved, and the palette."""
 
     images: np.ndarray
     masks: np.ndarray
@@ -89,6 +111,19 @@ class SceneSet:
     questions: list[Question]
     config: DatasetConfig
     sources: np.ndarray  # per image: "scene" (random layout) or "episode" (a loop frame)
+    block_rgb: np.ndarray | None = None  # None: every slot in its named colour
+    jittered: np.ndarray | None = None  # None: no camera moved
+    palettes: np.ndarray | None = None  # per image, one of IMAGE_PALETTES; None: all "named"
+
+    def __post_init__(self) -> None:
+        count = len(self.images)
+        if self.block_rgb is None:
+            named = np.stack([colour_rgb(c) for c in COLORS])
+            self.block_rgb = np.broadcast_to(named, (count, *named.shape)).astype(np.float32)
+        if self.jittered is None:
+            self.jittered = np.zeros(count, dtype=bool)
+        if self.palettes is None:
+            self.palettes = np.full(count, "named")
 
     def source_of(self, scene: int) -> str:
         return str(self.sources[scene])
@@ -107,6 +142,9 @@ class SceneSet:
             q_kind=np.array([q.kind for q in self.questions]),
             q_hard=np.array([q.hard for q in self.questions], dtype=bool),
             sources=self.sources,
+            block_rgb=np.asarray(self.block_rgb),
+            jittered=np.asarray(self.jittered),
+            palettes=np.asarray(self.palettes),
             config=np.array(json.dumps(asdict(self.config))),
         )
         return out
@@ -133,6 +171,9 @@ class SceneSet:
             questions,
             parts[0].config,
             np.concatenate([part.sources for part in parts]),
+            np.concatenate([part.block_rgb for part in parts]),  # type: ignore[misc]
+            np.concatenate([part.jittered for part in parts]),  # type: ignore[misc]
+            np.concatenate([part.palettes for part in parts]),  # type: ignore[misc]
         )
 
     @classmethod
@@ -140,7 +181,7 @@ class SceneSet:
         """``"a.npz"`` or ``"a.npz,b.npz"``: one set, or several trained on together."""
         names = [name.strip() for name in paths.split(",") if name.strip()]
         if not names:
-            raise ConfigError(f"train_set={paths!r}; accepted: one .npz path or several, comma-separated")
+            raise ConfigError(f"scene sets {paths!r}; accepted: one .npz path or several, comma-separated")
         parts = [cls.load(name) for name in names]
         return parts[0] if len(parts) == 1 else cls.concatenate(parts)
 
@@ -168,15 +209,52 @@ class SceneSet:
             images = data["images"]
             # sets written before loop frames existed hold random layouts only
             sources = data["sources"] if "sources" in data.files else np.full(len(images), "scene")
-            return cls(images, data["masks"], data["supports"], questions, config, sources)
+            # sets written before palettes and camera jitter hold named colours and a fixed camera
+            extra = {k: data[k] for k in ("block_rgb", "jittered", "palettes") if k in data.files}
+            return cls(images, data["masks"], data["supports"], questions, config, sources, **extra)
         except (KeyError, ValueError, TypeError, OSError) as error:
             raise ConfigError(
                 f"{str(source)!r} is not a scene set written by 'doremi-bt detector dataset': {error}"
             ) from None
 
 
-def generate_scenes(config: DatasetConfig, world: str = "arm") -> SceneSet:
-    """Render a scene set with the generator registered for ``world`` (deterministic in the seed)."""
+SHARD_IMAGES = 2000  # random layouts (and loop frames) per part of a set
+
+
+def shards(config: DatasetConfig, size: int = SHARD_IMAGES) -> list[DatasetConfig]:
+    """The parts a set is rendered in: fixed sizes, so the set is the same however many
+    processes render it."""
+    parts = max(-(-config.scenes // size), -(-config.episode_frames // size), 1)
+    out = []
+    for shard in range(parts):
+        scenes = min(size, max(config.scenes - shard * size, 0))
+        frames = min(size, max(config.episode_frames - shard * size, 0))
+        if scenes + frames:
+            out.append(replace(config, scenes=scenes, episode_frames=frames, shard=shard))
+    return out
+
+
+def generate_scenes(
+    config: DatasetConfig, world: str = "arm", workers: int = 1, shard_images: int = SHARD_IMAGES
+) -> SceneSet:
+    """Render a scene set with the generator registered for ``world``, in parts of
+    ``shard_images`` on ``workers`` processes (deterministic in the seed, whatever ``workers``)."""
+    if not isinstance(workers, int) or workers < 1:
+        raise ConfigError(f"workers={workers!r}; accepted: an integer >= 1")
+    parts = shards(config, shard_images)
+    if workers == 1 or len(parts) == 1:
+        rendered = [_render_part(part, world) for part in parts]
+    else:
+        import multiprocessing
+
+        with multiprocessing.get_context("spawn").Pool(min(workers, len(parts))) as pool:
+            rendered = pool.starmap(_render_part, [(part, world) for part in parts])
+    whole = SceneSet.concatenate(rendered)
+    whole.config = config
+    return whole
+
+
+def _render_part(config: DatasetConfig, world: str) -> SceneSet:
     from doremi_bt.registry import SCENE_SETS
 
     generator = SCENE_SETS.get(world)

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -302,13 +302,30 @@ class Blip2Detector:
         return [float(p) for p in torch.sigmoid(log_odds).cpu()]
 
     def detect(self, observation: Any, constraints: Sequence[Constraint]) -> list[float]:
+        questions = [question_for(c.text) for c in constraints]
+        image_for = getattr(observation, "image_for", None)
+        if image_for is None:
+            return self.probabilities(self._image(observation), questions)
+        # A world with several cameras says which image shows each constraint: one pass per image.
+        groups: dict[int, tuple[np.ndarray, list[int]]] = {}
+        for row, constraint in enumerate(constraints):
+            image = self._image(image_for(constraint.text))
+            groups.setdefault(id(image), (image, []))[1].append(row)
+        answers = [0.0] * len(constraints)
+        for image, rows in groups.values():
+            said = self.probabilities(image, [questions[r] for r in rows])
+            for row, answer in zip(rows, said, strict=True):
+                answers[row] = answer
+        return answers
+
+    def _image(self, observation: Any) -> np.ndarray:
         image = getattr(observation, "rgb", observation)
         if not isinstance(image, np.ndarray):
             raise DetectorError(
                 f"{type(self).__name__} needs an observation with an .rgb image (or an (H, W, 3) array), "
                 f"got {type(observation).__name__}"
             )
-        return self.probabilities(image, [question_for(c.text) for c in constraints])
+        return image
 
     def __repr__(self) -> str:
         return (
@@ -377,32 +394,15 @@ def make_blip2_detector(argument: str, *, task: Any = None, world: Any = None, r
             "--detector blip2 needs a checkpoint folder: --detector blip2:DIR[,device=cuda,dtype=float16,"
             "threshold=0.5]"
         )
-    return ThresholdedDetector(_knows_the_task(load_detector(folder, options), task))
+    return ThresholdedDetector(knows_the_task(load_detector(folder, options), task))
 
 
-def _knows_the_task(detector: Any, task: Any) -> Any:
+def knows_the_task(detector: Any, task: Any) -> Any:
     """Refuse, before the episode, a task whose objects the detector has no words for (the model
-    trained here knows five colours; a stack of purple blocks would be answered by guesses)."""
+    trained here knows the arm's colours and blocks; "the box" would be answered by guesses)."""
     names = [str(name) for name in getattr(task, "objects", ()) or ()]
     try:
         detector._refuse_unknown_words(tuple(f"the {name}" for name in names))
     except DetectorError as error:
         raise ConfigError(f"--detector cannot judge task {getattr(task, 'name', task)!r}: {error}") from None
     return detector
-
-
-def make_bundled_detector(argument: str, *, task: Any = None, world: Any = None, rng: Any = None) -> Any:
-    """``--detector vlm[:device=...,threshold=P]``: the small BLIP-2 trained here (doremi_bt/vlm/weights)."""
-    options = DetectorOptions.parse(argument)
-    if "threads=" not in argument:  # the bundled model is small: one thread each leaves cores for workers
-        options = replace(options, threads=1)
-    if "confirm=" not in argument:
-        options = replace(options, confirm=BUNDLED_CONFIRM)
-    if "views=" not in argument:
-        options = replace(options, views=BUNDLED_VIEWS)
-    if not (BUNDLED_WEIGHTS / "config.json").is_file():
-        raise DetectorError(
-            f"no bundled weights in {str(BUNDLED_WEIGHTS)!r}; train them with 'doremi-bt detector train' "
-            "or use --detector blip2:DIR"
-        )
-    return ThresholdedDetector(_knows_the_task(load_detector(BUNDLED_WEIGHTS, options), task))

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from doremi_bt.vlm.colours import UNSEEN_COLOURS
 from doremi_bt.vlm.dataset import HELDOUT_ON_PAIRS, SceneSet
 
 
@@ -46,7 +47,7 @@ class Confusion:
 @dataclass(frozen=True)
 class Evaluation:
     """Overall counts and counts per question kind, image source (random layout or episode frame),
-    hard negatives and held-out colour pairs."""
+    palette, hard negatives, held-out colour pairs, unseen colours and a moved camera."""
 
     overall: Confusion
     by_group: dict[str, Confusion] = field(default_factory=dict)
@@ -72,17 +73,32 @@ def _heldout_pair(text: str) -> bool:
     return any(f"the {a} block is on the {b} block" in lowered for a, b in HELDOUT_ON_PAIRS)
 
 
+def _unseen_colour(text: str) -> bool:
+    words = set(text.lower().replace(".", " ").split())
+    return any(colour in words for colour in UNSEEN_COLOURS)
+
+
 def summarise(scenes: SceneSet, probabilities: Sequence[float], threshold: float = 0.5) -> Evaluation:
     labels = [q.label for q in scenes.questions]
     predicted = [p >= threshold for p in probabilities]
     groups: dict[str, list[int]] = {}
+    assert scenes.jittered is not None and scenes.palettes is not None
     for i, question in enumerate(scenes.questions):
         groups.setdefault(f"kind={question.kind}", []).append(i)
         groups.setdefault(f"source={scenes.source_of(question.scene)}", []).append(i)
+        moved = bool(scenes.jittered[question.scene])
+        palette = str(scenes.palettes[question.scene])
+        groups.setdefault(f"palette={palette}", []).append(i)
+        if palette == "named" and not moved:
+            groups.setdefault("named colours, fixed camera", []).append(i)
+        if moved:
+            groups.setdefault("camera jitter", []).append(i)
         if question.hard:
             groups.setdefault("hard negatives", []).append(i)
         if _heldout_pair(question.text):
             groups.setdefault("held-out colour pairs", []).append(i)
+        if _unseen_colour(question.text):
+            groups.setdefault("unseen colours", []).append(i)
     by_group = {
         name: Confusion.from_predictions([labels[i] for i in rows], [predicted[i] for i in rows])
         for name, rows in sorted(groups.items())

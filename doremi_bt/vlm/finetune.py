@@ -9,7 +9,7 @@ checkpoint folder that ``Blip2Detector`` loads like any other.
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -36,6 +36,7 @@ class FinetuneConfig:
     batch_images: int = 8
     seed: int = 0
     threads: int = 1
+    task: str | None = None  # adapt and judge on this task's questions only (kinds "task:...")
 
     def __post_init__(self) -> None:
         if self.pairs < 2:
@@ -52,16 +53,32 @@ class FinetuneResult:
     trainable_parameters: int
 
 
-def subset(scenes: SceneSet, pairs: int, rng: np.random.Generator) -> SceneSet:
-    """``pairs`` questions (half yes, half no where possible) and only the scenes they ask about."""
-    yes = [i for i, q in enumerate(scenes.questions) if q.label]
-    no = [i for i, q in enumerate(scenes.questions) if not q.label]
+def of_task(question_kind: str, task: str | None) -> bool:
+    """Whether a question belongs to ``task`` (kinds are "task:what"; None: every question)."""
+    return task is None or question_kind.startswith(f"{task}:")
+
+
+def subset(
+    scenes: SceneSet, pairs: int | None, rng: np.random.Generator, task: str | None = None
+) -> SceneSet:
+    """``pairs`` questions of ``task`` (half yes, half no where possible; None: all of them) and
+    only the scenes they ask about."""
+    mine = [i for i, q in enumerate(scenes.questions) if of_task(q.kind, task)]
+    if not mine:
+        kinds = sorted({q.kind.split(":")[0] for q in scenes.questions})
+        raise ConfigError(f"the scene set has no questions of task {task!r}; its tasks: {kinds}")
+    if pairs is None:
+        return _keep(scenes, mine)
+    yes = [i for i in mine if scenes.questions[i].label]
+    no = [i for i in mine if not scenes.questions[i].label]
     take = rng.permutation(yes)[: pairs // 2].tolist() + rng.permutation(no)[: pairs - pairs // 2].tolist()
-    chosen = sorted(take)
+    return _keep(scenes, take)
+
+
+def _keep(scenes: SceneSet, rows: list[int]) -> SceneSet:
+    chosen = sorted(rows)
     scene_ids = sorted({scenes.questions[i].scene for i in chosen})
     remap = {s: k for k, s in enumerate(scene_ids)}
-    from dataclasses import replace
-
     questions = [replace(scenes.questions[i], scene=remap[scenes.questions[i].scene]) for i in chosen]
     return SceneSet(
         scenes.images[scene_ids],
@@ -70,6 +87,9 @@ def subset(scenes: SceneSet, pairs: int, rng: np.random.Generator) -> SceneSet:
         questions,
         scenes.config,
         scenes.sources[scene_ids],
+        scenes.block_rgb[scene_ids],  # type: ignore[index]
+        scenes.jittered[scene_ids],  # type: ignore[index]
+        scenes.palettes[scene_ids],  # type: ignore[index]
     )
 
 
@@ -101,8 +121,8 @@ def finetune(config: FinetuneConfig, echo: Any = print) -> FinetuneResult:
     tokenizer = AutoTokenizer.from_pretrained(folder, local_files_only=True)
     processor = AutoImageProcessor.from_pretrained(folder, local_files_only=True)
     rng = np.random.default_rng([config.seed, 7])
-    adapt = subset(SceneSet.load(config.adapt_set), config.pairs, rng)
-    evaluation_set = SceneSet.load(config.eval_set)
+    adapt = subset(SceneSet.load(config.adapt_set), config.pairs, rng, config.task)
+    evaluation_set = subset(SceneSet.load(config.eval_set), None, rng, config.task)
     before = evaluate_model(model, tokenizer, processor, evaluation_set)
     echo(f"before: {before.summary()}")
 

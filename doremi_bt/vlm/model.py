@@ -11,12 +11,14 @@ Two defaults of transformers break training from scratch and are overridden: the
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from doremi_bt.errors import ConfigError
-from doremi_bt.vlm.dataset import COLORS, DEFAULT_IMAGE_SIZE_PX
+from doremi_bt.vlm.colours import NAMED_COLOURS
+from doremi_bt.vlm.dataset import DEFAULT_IMAGE_SIZE_PX
 
 SPECIAL_TOKENS = ("<pad>", "<unk>", "<s>", "</s>", "<image>")
 QUESTION_WORDS = (
@@ -60,16 +62,44 @@ class SmallBlip2Spec:
                 raise ConfigError(f"{name}={getattr(self, name)} must be a multiple of heads={self.heads}")
 
 
-def build_tokenizer() -> Any:
-    """A lower-casing word-level tokenizer over the constraint vocabulary, OPT-style (<s> first)."""
-    from tokenizers import Tokenizer, models, normalizers, pre_tokenizers, processors
+def _pre_tokenizer() -> Any:
+    """Whitespace, then punctuation on its own: how the tokenizer splits a (lower-cased) text."""
+    from tokenizers import pre_tokenizers
+
+    return pre_tokenizers.Sequence([pre_tokenizers.Whitespace(), pre_tokenizers.Punctuation()])
+
+
+def question_words(texts: Iterable[str]) -> set[str]:
+    """The lower-cased words (and punctuation tokens) the tokenizer splits ``texts`` into."""
+    split = _pre_tokenizer().pre_tokenize_str
+    return {word for text in texts for word, _ in split(text.lower())}
+
+
+def vocabulary(extra_words: Iterable[str] = ()) -> list[str]:
+    """The tokenizer's words in id order: the special tokens, the question words and the colour
+    names (the arm model's vocabulary, whose ids never change), then the sorted lower-cased
+    ``extra_words`` not among them (a humanoid set's "box", "apple", ...). A word that is both
+    a colour and something else ("orange" the food) keeps its one colour-word id."""
+    base = list(dict.fromkeys([*SPECIAL_TOKENS, *QUESTION_WORDS.split(), *NAMED_COLOURS]))
+    known = set(base)
+    extra = list(extra_words)
+    for word in extra:
+        if not isinstance(word, str) or not word or any(c.isspace() for c in word):
+            raise ConfigError(f"extra word {word!r}; accepted: non-empty words without spaces")
+    added = sorted({word.lower() for word in extra} - known)
+    return base + added
+
+
+def build_tokenizer(extra_words: Iterable[str] = ()) -> Any:
+    """A lower-casing word-level tokenizer over the constraint vocabulary, OPT-style (<s> first),
+    with ``extra_words`` appended (see :func:`vocabulary`)."""
+    from tokenizers import Tokenizer, models, normalizers, processors
     from transformers import PreTrainedTokenizerFast
 
-    words = [*SPECIAL_TOKENS, *QUESTION_WORDS.split(), *COLORS]
-    vocab = {word: index for index, word in enumerate(dict.fromkeys(words))}
+    vocab = {word: index for index, word in enumerate(vocabulary(extra_words))}
     core = Tokenizer(models.WordLevel(vocab=vocab, unk_token="<unk>"))
     core.normalizer = normalizers.Lowercase()
-    core.pre_tokenizer = pre_tokenizers.Sequence([pre_tokenizers.Whitespace(), pre_tokenizers.Punctuation()])
+    core.pre_tokenizer = _pre_tokenizer()
     core.post_processor = processors.TemplateProcessing(
         single="<s> $A", pair="<s> $A $B", special_tokens=[("<s>", vocab["<s>"])]
     )
@@ -95,12 +125,15 @@ def build_image_processor(spec: SmallBlip2Spec) -> Any:
     )
 
 
-def build_small_blip2(spec: SmallBlip2Spec, seed: int) -> tuple[Any, Any, Any]:
-    """A freshly initialised ``(model, tokenizer, image_processor)``."""
+def build_small_blip2(
+    spec: SmallBlip2Spec, seed: int, extra_words: Iterable[str] = ()
+) -> tuple[Any, Any, Any]:
+    """A freshly initialised ``(model, tokenizer, image_processor)``; ``extra_words`` join the
+    vocabulary after the arm's words (see :func:`vocabulary`)."""
     import torch
     from transformers import Blip2Config, Blip2ForConditionalGeneration, OPTConfig
 
-    tokenizer = build_tokenizer()
+    tokenizer = build_tokenizer(extra_words)
     vision = {
         "hidden_size": spec.vision_hidden,
         "intermediate_size": spec.vision_hidden * spec.mlp_ratio,

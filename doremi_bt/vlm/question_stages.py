@@ -7,7 +7,9 @@
    sharing each image's vision pass; LoRA fine-tuning (``doremi_bt.vlm.finetune``) runs the same
    loop.
 
-An optional auxiliary head makes query token k state what block ``COLORS[k]`` rests on.
+An auxiliary head makes query token k describe the k-th block from the left (its colour, what
+it rests on, the colour under it), so the image side is organised by object, not by colour name.
+Slot words in the questions stand for the colours drawn on their image (``colour_words``).
 """
 
 from __future__ import annotations
@@ -17,12 +19,13 @@ from typing import Any
 
 import numpy as np
 
-from doremi_bt.vlm.dataset import COLORS, SUPPORT_CLASSES, SceneSet
+from doremi_bt.vlm.colour_words import alignment_loss, slot_colours
+from doremi_bt.vlm.dataset import COLORS, SceneSet
 from doremi_bt.vlm.optim import adamw, warmup_cosine
 from doremi_bt.vlm.pixels import pixels_from_uint8
 from doremi_bt.vlm.prompt import encode_questions, question_for
 from doremi_bt.vlm.train_config import TrainConfig
-from doremi_bt.vlm.vision_stage import shifted
+from doremi_bt.vlm.vision_stage import ROLES, describe_loss, role_targets, shifted, slot_colour
 
 
 class QuestionBank:
@@ -43,6 +46,7 @@ class QuestionBank:
         self.attention_mask = torch.tensor(mask)
         self.labels = torch.tensor([q.label for q in scenes.questions], dtype=torch.float32)
         self.scene = torch.tensor([q.scene for q in scenes.questions], dtype=torch.long)
+        self.scene_rgb = torch.from_numpy(np.asarray(scenes.block_rgb, dtype=np.float32))
 
     def __len__(self) -> int:
         return int(self.labels.shape[0])
@@ -76,27 +80,63 @@ def cached_vision_features(model: Any, processor: Any, images: np.ndarray, chunk
         return torch.cat(chunks)
 
 
+def left_to_right_slots(masks: np.ndarray, chunk: int = 2048) -> np.ndarray:
+    """Per image, the slots of the blocks it shows ordered by their pixels' mean column (N, slots),
+    -1 after the last."""
+    out = np.full((len(masks), len(COLORS)), -1, dtype=np.int64)
+    columns = np.arange(masks.shape[2], dtype=np.float64)
+    for start in range(0, len(masks), chunk):
+        part = masks[start : start + chunk]
+        centre = np.full((len(part), len(COLORS)), np.inf)
+        for slot in range(len(COLORS)):
+            per_column = (part == slot).sum(1)  # (n, W)
+            count = per_column.sum(1)
+            seen = count > 0
+            centre[seen, slot] = (per_column[seen] @ columns) / count[seen]
+        order = np.argsort(centre, axis=1, kind="stable")
+        shown = np.take_along_axis(np.isfinite(centre), order, axis=1)
+        out[start : start + chunk] = np.where(shown, order, -1)
+    return out
+
+
+class QueryTargets:
+    """What query token k is taught: the k-th block from the left, described without colour names."""
+
+    def __init__(self, scenes: SceneSet, model: Any) -> None:
+        import torch
+
+        self.model = model
+        self.order = torch.from_numpy(left_to_right_slots(scenes.masks))
+        self.role, self.below = role_targets(torch.from_numpy(scenes.supports))
+        self.rgb = torch.from_numpy(np.asarray(scenes.block_rgb, dtype=np.float32))
+
+    def loss(self, head: Any, features: Any, images: Any) -> Any:
+        import torch
+
+        order = self.order[images]
+        role = torch.gather(self.role[images], 1, order.clamp(min=0)).masked_fill(order < 0, -100)
+        below = torch.gather(self.below[images], 1, order.clamp(min=0))
+        colours = self.rgb[images]
+        logits = head(features.qformer_outputs[0][:, : len(COLORS)])
+        own = slot_colour(colours, order)
+        loss, _ = describe_loss(logits, role, below, own, slot_colour(colours, below))
+        tokens = features.pooler_output[:, : len(COLORS)]  # the language model's image inputs
+        return loss + alignment_loss(self.model, tokens, own, order >= 0)
+
+
 def query_support_head(model: Any, seed: int) -> Any:
     import torch
 
     if model.config.num_query_tokens < len(COLORS):
-        return None  # too few query tokens for one per colour: no auxiliary loss
+        return None  # too few query tokens for one per block: no auxiliary loss
     hidden = model.config.qformer_config.hidden_size
-    head = torch.nn.Linear(hidden, len(SUPPORT_CLASSES))
+    head = torch.nn.Linear(hidden, 3 + len(ROLES) + 3)
     with torch.no_grad():
         head.weight.copy_(
             torch.randn(head.weight.shape, generator=torch.Generator().manual_seed(seed + 2)) * 0.02
         )
         head.bias.zero_()
     return head
-
-
-def query_support_loss(head: Any, features: Any, supports: Any) -> Any:
-    """Query token k states what block COLORS[k] rests on: an organised image side for the LM to read."""
-    import torch
-
-    query_out = features.qformer_outputs[0][:, : len(COLORS)]
-    return torch.nn.functional.cross_entropy(head(query_out).flatten(0, 1), supports.flatten())
 
 
 def _question_step(
@@ -107,7 +147,8 @@ def _question_step(
     rows: Any,
     yes_no: Any,
     query_head: Any,
-    supports: Any,
+    targets: QueryTargets | None,
+    images: Any,
     optimizer: Any,
     schedule: Any,
     parameters: list[Any],
@@ -118,12 +159,13 @@ def _question_step(
 
     from doremi_bt.vlm.detector import score_questions
 
-    log_odds = score_questions(
-        model, features, index, bank.input_ids[rows], bank.attention_mask[rows], *yes_no
-    )
+    with slot_colours(model, bank.scene_rgb[bank.scene[rows]]):
+        log_odds = score_questions(
+            model, features, index, bank.input_ids[rows], bank.attention_mask[rows], *yes_no
+        )
     loss = torch.nn.functional.binary_cross_entropy_with_logits(log_odds, bank.labels[rows])
-    if query_head is not None:
-        loss = loss + query_support_loss(query_head, features, supports)
+    if query_head is not None and targets is not None:
+        loss = loss + targets.loss(query_head, features, images)
     optimizer.zero_grad()
     loss.backward()  # type: ignore[no-untyped-call]
     torch.nn.utils.clip_grad_norm_(parameters, 1.0)
@@ -151,7 +193,7 @@ def train_language(
     cache = cached_vision_features(model, processor, scenes.images)
     log(f"cached vision features {tuple(cache.shape)}")
     query_head = query_support_head(model, config.seed)
-    supports = torch.from_numpy(scenes.supports)
+    targets = QueryTargets(scenes, model) if query_head is not None else None
     parameters = [p for p in model.parameters() if p.requires_grad]
     parameters += list(query_head.parameters()) if query_head is not None else []
     optimizer = adamw(parameters, config.language_lr)
@@ -163,7 +205,6 @@ def train_language(
         scenes_in = bank.scene[rows]
         unique, index = torch.unique(scenes_in, return_inverse=True)
         features = image_features_from_vision(model, cache[unique].float())
-        supported = supports[unique] if query_head is not None else None
         running.append(
             _question_step(
                 model,
@@ -173,7 +214,8 @@ def train_language(
                 rows,
                 yes_no,
                 query_head,
-                supported,
+                targets,
+                unique,
                 optimizer,
                 schedule,
                 parameters,
@@ -219,7 +261,7 @@ def train_joint(
     parameters = [p for p in model.parameters() if p.requires_grad]
     if query_head is not None:
         parameters += list(query_head.parameters())
-    supports = torch.from_numpy(scenes.supports)
+    targets = QueryTargets(scenes, model) if query_head is not None else None
     optimizer = adamw(parameters, lr)
     schedule = warmup_cosine(optimizer, steps)
     model.train()
@@ -231,7 +273,6 @@ def train_joint(
         images, _ = shifted(scenes.images[chosen], scenes.masks[chosen], shift_px, rng)
         pixels = pixels_from_uint8(images, processor)
         features = model.get_image_features(pixel_values=pixels, return_dict=True)
-        supported = supports[torch.from_numpy(chosen)] if query_head is not None else None
         running.append(
             _question_step(
                 model,
@@ -241,7 +282,8 @@ def train_joint(
                 rows,
                 yes_no,
                 query_head,
-                supported,
+                targets,
+                torch.from_numpy(chosen),
                 optimizer,
                 schedule,
                 parameters,

@@ -9,6 +9,12 @@
 3. **Joint**: everything is tuned together at a low rate, several questions sharing each image's
    vision pass.
 
+A set without object masks (the humanoid's: every mask pixel -1, every support "absent") has no
+stage-1 targets and nothing for the query head, so :func:`train` skips both and trains the tower
+with the questions instead (see :func:`has_object_masks`). Its question words that the arm
+vocabulary lacks ("box", "apple", ...) join the tokenizer (``model.vocabulary``); an arm set adds
+none, so its vocabulary and token ids are the arm model's.
+
 Every random draw comes from generators seeded by ``TrainConfig.seed``; checkpoints are written
 as the run goes, and a log line every ``log_every`` steps. This module runs the stages in order
 and writes the model folder; the settings are ``doremi_bt.vlm.train_config``, stage 1 is
@@ -27,8 +33,15 @@ from typing import Any
 import numpy as np
 
 from doremi_bt.errors import ConfigError
+from doremi_bt.vlm import colour_words
 from doremi_bt.vlm.dataset import SceneSet
-from doremi_bt.vlm.model import SmallBlip2Spec, build_small_blip2, save_small_blip2
+from doremi_bt.vlm.model import (
+    SmallBlip2Spec,
+    build_small_blip2,
+    question_words,
+    save_small_blip2,
+    vocabulary,
+)
 from doremi_bt.vlm.prompt import answer_token_ids
 from doremi_bt.vlm.question_stages import QuestionBank, train_joint, train_language
 from doremi_bt.vlm.train_config import TrainConfig
@@ -71,6 +84,29 @@ def _load_weights(model: Any, folder: str, prefix: str) -> None:
         model.tie_weights()
 
 
+def _check_same_vocabulary(tokenizer: Any, folder: str) -> None:
+    """A resumed model's words must be this set's: the embedding rows are loaded by token id."""
+    from transformers import AutoTokenizer
+
+    try:
+        saved = AutoTokenizer.from_pretrained(folder, local_files_only=True).get_vocab()
+    except (OSError, ValueError):
+        raise ConfigError(
+            f"{folder!r} has no readable tokenizer; accepted: a model folder from train"
+        ) from None
+    if saved != tokenizer.get_vocab():
+        new = sorted(set(tokenizer.get_vocab()) - set(saved))
+        raise ConfigError(
+            f"{folder!r} was trained with another vocabulary (this set adds {new[:8]}); "
+            "accepted: a model trained on sets with the same question words"
+        )
+
+
+def has_object_masks(scenes: SceneSet) -> bool:
+    """Whether any image has an object pixel: the stage-1 and query-head targets exist (arm sets)."""
+    return bool((scenes.masks >= 0).any())
+
+
 def train(
     config: TrainConfig, spec: SmallBlip2Spec | None = None, echo: Callable[[str], None] | None = print
 ) -> Path:
@@ -90,7 +126,23 @@ def train(
             f"the scene set's images are {scenes.images.shape[1]} px but the model takes "
             f"{spec.image_size_px} px; render the set at the model's size"
         )
-    model, tokenizer, processor = build_small_blip2(spec, config.seed)
+    masked = has_object_masks(scenes)
+    # Words of the questions the arm vocabulary lacks; an arm set has none (the same ids as ever).
+    # "orange" is a colour word and a food: it stays one token, the colour's.
+    words = question_words(q.text for q in scenes.questions)
+    model, tokenizer, processor = build_small_blip2(spec, config.seed, extra_words=words)
+    added = vocabulary(words)[len(vocabulary()) :]
+    if added:  # never for an arm set
+        log(f"vocabulary: {len(added)} words of the questions added ({', '.join(added)})")
+    if masked:
+        colour_words.install(model, tokenizer, config.seed)
+    else:
+        # No block slots: no question matches a colour word against a colour drawn on the image,
+        # and "orange" names a food. The colour network would tie that word's row to an RGB
+        # through a net with nothing else to learn (and bake arbitrary rows for the other colour
+        # words), so the set gets plain embedding rows: "orange"'s colour-derived start is only
+        # its initial row, learned like "apple".
+        log("no object masks in the set: plain word embeddings (no colour-word network)")
     log(
         f"model: {sum(p.numel() for p in model.parameters()):,} parameters; "
         f"{len(scenes.images)} scenes, {len(scenes.questions)} questions"
@@ -98,8 +150,13 @@ def train(
     bank = QuestionBank(scenes, tokenizer, model.config)
     yes_no = answer_token_ids(tokenizer)
 
+    def save() -> None:
+        with colour_words.plain_embeddings(model):
+            save_small_blip2(model, tokenizer, processor, out)
+        colour_words.save_state(model, out)
+
     def checkpoint(stage: str) -> None:
-        save_small_blip2(model, tokenizer, processor, out)
+        save()
         summary = {"stage": stage, "train": asdict(config), "spec": asdict(spec)}
         if heldout is not None:
             result = evaluate_model(model, tokenizer, processor, heldout)
@@ -108,16 +165,32 @@ def train(
         (out / "training.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
 
     if config.resume_from:
-        _load_weights(model, config.resume_from, "")
+        _check_same_vocabulary(tokenizer, config.resume_from)
+        with colour_words.plain_embeddings(model):
+            _load_weights(model, config.resume_from, "")
+        if not colour_words.load_state(model, config.resume_from) and masked:
+            raise ConfigError(
+                f"{config.resume_from!r} has no {colour_words.STATE_FILE}; "
+                "accepted: a model folder from train"
+            )
         log(f"all weights from {config.resume_from} (stage 1 skipped)")
     elif config.vision_from:
         _load_weights(model, config.vision_from, "vision_model.")
         log(f"vision tower from {config.vision_from} (stage 1 skipped)")
+    elif not masked:
+        log(
+            "stage 1 skipped: no object masks in the set (no per-patch targets); "
+            "give --vision-from to start from a trained tower"
+        )
     else:
         train_vision(model, processor, scenes, config, log)
-        save_small_blip2(model, tokenizer, processor, out)  # a tower to resume from (--vision-from)
+        save()  # a tower to resume from (--vision-from)
         log(f"vision tower saved to {out}")
-    query_head = train_language(model, processor, bank, scenes, config, log, yes_no, checkpoint)
+    query_head = None  # a set without object masks has no query-head targets
+    if masked:
+        query_head = train_language(model, processor, bank, scenes, config, log, yes_no, checkpoint)
+    else:
+        _train_language_with_tower(model, processor, bank, scenes, config, log, yes_no, checkpoint)
     if config.joint_steps:
         train_joint(
             model,
@@ -139,3 +212,37 @@ def train(
     checkpoint("done")
     log(f"wrote {out}")
     return out
+
+
+def _train_language_with_tower(
+    model: Any,
+    processor: Any,
+    bank: QuestionBank,
+    scenes: SceneSet,
+    config: TrainConfig,
+    log: Callable[[str], None],
+    yes_no: tuple[list[int], list[int]],
+    checkpoint: Callable[[str], None],
+) -> None:
+    """Stage 2 for a set without object masks: the tower is not frozen (a frozen tower would be the
+    random one, or one trained on other scenes), so there is no feature cache: ``batch_images``
+    images a step, one vision pass each, all their questions (``train_joint``'s step), at the
+    language rate. No query head: it is taught block slots, which these sets do not have."""
+    log("no object masks in the set: query head skipped; language stage trains the vision tower too")
+    train_joint(
+        model,
+        processor,
+        bank,
+        scenes,
+        config.language_steps,
+        config.language_lr,
+        config.batch_images,
+        np.random.default_rng([config.seed, 2]),
+        log,
+        yes_no,
+        label="language (tower trained)",
+        log_every=config.log_every,
+        checkpoint=checkpoint,
+        checkpoint_every=config.checkpoint_every,
+        shift_px=config.shift_px,
+    )

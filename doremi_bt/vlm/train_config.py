@@ -20,7 +20,7 @@ class TrainConfig:
     out_dir: str
     heldout_set: str | None = None
     seed: int = 0
-    vision_steps: int = 12000  # stage 1 was still improving at 6000 (92.2% -> 94.2% support accuracy)
+    vision_steps: int = 9000
     language_steps: int = 5000
     joint_steps: int = 1000
     batch_images: int = 48
@@ -28,7 +28,7 @@ class TrainConfig:
     vision_lr: float = 1e-3
     language_lr: float = 1e-3
     joint_lr: float = 1e-4
-    threads: int = 1
+    threads: int = 2  # the machine's two cores
     log_every: int = 100
     checkpoint_every: int = 1000
     shift_px: int = 2  # stage-1 augmentation: random image shifts up to this many pixels

@@ -1,9 +1,11 @@
 """Stage 1 of the training recipe: the vision tower learns the scene's ground truth directly.
 
-For every colour, what its block rests on (table, fixture, another block), or that it is held or
-absent, through a linear head on the pooled output, plus dense per-patch targets (what each patch
-shows and what its block rests on); both heads are dropped afterwards. ``shifted`` is the image
-augmentation stage 1 and the joint stage share.
+Dense per-patch targets that never name a colour: whether the patch shows a block or the
+fixture, and for a block's patches the block's drawn colour, what it rests on (``ROLES``) and the
+colour of the block under it. Colour-indexed targets ("what does the red block rest on") let the
+earlier tower learn "on" per colour pair; these make it a relation between whatever colours are
+drawn. The head is dropped afterwards. ``shifted`` is the image augmentation stage 1 and the
+joint stage share; ``describe_loss`` is shared with the query head of stage 2.
 """
 
 from __future__ import annotations
@@ -57,28 +59,68 @@ def patch_targets(masks: Any, patch_px: int, colors: int) -> tuple[Any, Any]:
     return presence, dominant
 
 
+# What a block rests on, without naming colours: the stage-1 and query heads' classes.
+ROLES: tuple[str, ...] = ("held", "table", "fixture", "other", "block")
+
+
+def role_targets(supports: Any) -> tuple[Any, Any]:
+    """Per slot: its role index in ``ROLES`` (-100 when absent) and the slot below it (-1 if none)."""
+    import torch
+
+    first_block = SUPPORT_CLASSES.index(COLORS[0])
+    below = torch.where(supports >= first_block, supports - first_block, torch.full_like(supports, -1))
+    role = torch.where(supports >= first_block, torch.full_like(supports, ROLES.index("block")), supports - 1)
+    role = role.masked_fill(supports == SUPPORT_CLASSES.index("absent"), -100)
+    return role, below
+
+
+def describe_loss(logits: Any, role: Any, below: Any, own_rgb: Any, below_rgb: Any) -> tuple[Any, Any]:
+    """Loss of a head that states, for some blocks, the block's colour, its role and the colour of
+    the block under it: ``logits`` (..., 3 + len(ROLES) + 3), targets per item (role -100: none,
+    below -1: not on a block); returns the loss and the role accuracy."""
+    import torch
+
+    valid = role >= 0
+    if not bool(valid.any()):
+        return logits.sum() * 0.0, torch.tensor(float("nan"))
+    own, role_logits, under = logits.split([3, len(ROLES), 3], dim=-1)
+    loss = torch.nn.functional.cross_entropy(role_logits[valid], role[valid])
+    said_own, said_below = torch.sigmoid(own), torch.sigmoid(under)
+    loss = loss + 4.0 * torch.nn.functional.mse_loss(said_own[valid], own_rgb[valid])
+    on_block = valid & (below >= 0)
+    if bool(on_block.any()):
+        loss = loss + 4.0 * torch.nn.functional.mse_loss(said_below[on_block], below_rgb[on_block])
+    accuracy = (role_logits[valid].argmax(-1) == role[valid]).float().mean()
+    return loss, accuracy
+
+
+def slot_colour(colours: Any, slot: Any) -> Any:
+    """``colours`` (B, slots, 3) at ``slot`` (B, K) -> (B, K, 3); slot -1 reads slot 0 (masked later)."""
+    import torch
+
+    return torch.gather(colours, 1, slot.clamp(min=0).unsqueeze(-1).expand(-1, -1, 3))
+
+
 def train_vision(
     model: Any, processor: Any, scenes: SceneSet, config: TrainConfig, log: Callable[[str], None]
 ) -> None:
-    """Stage 1: scene-level support classes, plus dense per-patch targets (what each patch shows and
-    what its block rests on) so that every patch token gets a direct signal."""
+    """Stage 1, without naming colours: per patch, whether it shows a block or the fixture, and
+    for a block's patches its colour, what it rests on and the colour of the block under it."""
     import torch
 
     vision = model.vision_model
     hidden = vision.config.hidden_size
-    classes = len(SUPPORT_CLASSES)
-    scene_head = torch.nn.Linear(2 * hidden, len(COLORS) * classes)
-    patch_head = torch.nn.Linear(hidden, len(COLORS) + 1 + classes)
+    head = torch.nn.Linear(hidden, 2 + 3 + len(ROLES) + 3)
     generator = torch.Generator().manual_seed(config.seed + 1)
     with torch.no_grad():
-        for head in (scene_head, patch_head):
-            head.weight.copy_(torch.randn(head.weight.shape, generator=generator) * 0.02)
-            head.bias.zero_()
-    parameters = [*vision.parameters(), *scene_head.parameters(), *patch_head.parameters()]
+        head.weight.copy_(torch.randn(head.weight.shape, generator=generator) * 0.02)
+        head.bias.zero_()
+    parameters = [*vision.parameters(), *head.parameters()]
     optimizer = adamw(parameters, config.vision_lr)
     schedule = warmup_cosine(optimizer, config.vision_steps)
     rng = np.random.default_rng([config.seed, 1])
-    targets = torch.from_numpy(scenes.supports)
+    roles, belows = role_targets(torch.from_numpy(scenes.supports))
+    slot_rgb = torch.from_numpy(np.asarray(scenes.block_rgb, dtype=np.float32))
     patch_px = vision.config.patch_size
     vision.train()
     running = []
@@ -86,37 +128,30 @@ def train_vision(
         batch = rng.integers(0, len(scenes.images), size=config.batch_images)
         images, batch_masks = shifted(scenes.images[batch], scenes.masks[batch], config.shift_px, rng)
         out = vision(pixel_values=pixels_from_uint8(images, processor))
-        patches = out.last_hidden_state[:, 1:]
-        pooled = torch.cat([out.pooler_output, patches.mean(1)], dim=-1)
-        logits = scene_head(pooled).view(-1, len(COLORS), classes)
-        scene_loss = torch.nn.functional.cross_entropy(logits.flatten(0, 1), targets[batch].flatten())
+        logits = head(out.last_hidden_state[:, 1:])
         presence, dominant = patch_targets(torch.from_numpy(batch_masks), patch_px, len(COLORS))
-        patch_logits = patch_head(patches)
-        presence_loss = torch.nn.functional.binary_cross_entropy_with_logits(
-            patch_logits[..., : len(COLORS) + 1], presence
+        shows = torch.stack([presence[..., : len(COLORS)].amax(-1), presence[..., len(COLORS)]], dim=-1)
+        presence_loss = torch.nn.functional.binary_cross_entropy_with_logits(logits[..., :2], shows)
+        index = torch.from_numpy(batch)
+        slot = dominant.clamp(min=0)
+        role = torch.gather(roles[index], 1, slot).masked_fill(dominant < 0, -100)
+        below = torch.gather(belows[index], 1, slot)
+        colours = slot_rgb[index]  # (B, slots, 3)
+        describe, accuracy = describe_loss(
+            logits[..., 2:], role, below, slot_colour(colours, slot), slot_colour(colours, below)
         )
-        support = torch.gather(targets[batch], 1, dominant.clamp(min=0)).masked_fill(dominant < 0, -100)
-        support_loss = torch.nn.functional.cross_entropy(
-            patch_logits[..., len(COLORS) + 1 :].flatten(0, 1), support.flatten(), ignore_index=-100
-        )
-        loss = scene_loss + presence_loss + support_loss
+        loss = presence_loss + describe
         optimizer.zero_grad()
         loss.backward()  # type: ignore[no-untyped-call]
         torch.nn.utils.clip_grad_norm_(parameters, 1.0)
         optimizer.step()
         schedule.step()
-        with torch.no_grad():
-            scene_acc = (logits.argmax(-1) == targets[batch]).float().mean()
-            valid = support >= 0
-            patch_acc = (
-                (patch_logits[..., len(COLORS) + 1 :].argmax(-1)[valid] == support[valid]).float().mean()
-            )
-        running.append((float(scene_loss.detach()), float(scene_acc), float(patch_acc)))
+        running.append((float(loss.detach()), float(accuracy)))
         if (step + 1) % config.log_every == 0:
-            loss_mean, acc, patch_mean = np.mean(running, axis=0)
+            loss_mean, role_mean = np.nanmean(running, axis=0)
             log(
-                f"vision step {step + 1}/{config.vision_steps}: scene loss {loss_mean:.4f}, "
-                f"support accuracy {acc:.3f} (scene), {patch_mean:.3f} (patch)"
+                f"vision step {step + 1}/{config.vision_steps}: loss {loss_mean:.4f}, "
+                f"role accuracy {role_mean:.3f} (patch)"
             )
             running = []
     vision.eval()

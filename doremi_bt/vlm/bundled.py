@@ -1,0 +1,99 @@
+"""``--detector vlm``: the small BLIP-2 detectors trained here, one per world, bundled with the package.
+
+The arm's (``doremi_bt/vlm/weights``) and the humanoid's (``doremi_bt/vlm/weights_humanoid``):
+``vlm`` takes the one whose vocabulary has every word of the task's objects, so the same flag
+serves both worlds. The humanoid folder holds the detector before fine-tuning and, under
+``adapters/<task>``, a LoRA adapter per task (the paper's fine-tune); ``vlm`` merges the task's
+adapter (``finetuned=1``, the default), ``vlm:finetuned=0`` keeps the detector as it was before.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from doremi_bt.errors import ConfigError, DetectorError
+from doremi_bt.vlm.detector import (
+    BUNDLED_CONFIRM,
+    BUNDLED_VIEWS,
+    BUNDLED_WEIGHTS,
+    Blip2Detector,
+    DetectorOptions,
+    ThresholdedDetector,
+    knows_the_task,
+    load_detector,
+)
+
+HUMANOID_WEIGHTS = Path(__file__).parent / "weights_humanoid"
+ADAPTERS = "adapters"  # HUMANOID_WEIGHTS / ADAPTERS / <task name>: that task's LoRA adapter
+_MERGED: dict[tuple[str, DetectorOptions, str], Blip2Detector] = {}
+
+
+def vocabulary(folder: Path) -> frozenset[str]:
+    """The words of a bundled folder's word-level tokenizer (empty when there is none)."""
+    path = folder / "tokenizer.json"
+    if not path.is_file():
+        return frozenset()
+    model = json.loads(path.read_text(encoding="utf-8")).get("model", {})
+    return frozenset(model.get("vocab", {}))
+
+
+def folder_for(task: Any) -> Path:
+    """The bundled folder whose vocabulary has every word of the task's objects (the arm's first)."""
+    words = {w.lower() for name in getattr(task, "objects", ()) or () for w in str(name).split()}
+    for folder in (BUNDLED_WEIGHTS, HUMANOID_WEIGHTS):
+        if words <= vocabulary(folder):
+            return folder
+    return BUNDLED_WEIGHTS  # knows_the_task names the missing words
+
+
+def _split_finetuned(argument: str) -> tuple[bool, str]:
+    """``finetuned=0|1`` is this detector's own option; the rest are DetectorOptions."""
+    finetuned, rest = True, []
+    for part in filter(None, (p.strip() for p in argument.split(","))):
+        key, _, value = part.partition("=")
+        if key.strip() != "finetuned":
+            rest.append(part)
+        elif value.strip() in ("0", "1"):
+            finetuned = value.strip() == "1"
+        else:
+            raise ConfigError(f"detector option {part!r}; accepted: finetuned=0 or finetuned=1")
+    return finetuned, ",".join(rest)
+
+
+def _with_adapter(folder: Path, options: DetectorOptions, task: str) -> Blip2Detector:
+    """The folder's detector with the task's LoRA adapter merged in (loaded once per process)."""
+    key = (str(folder.resolve()), options, task)
+    if key not in _MERGED:
+        from peft import PeftModel
+
+        detector = Blip2Detector(folder, options)
+        adapted = PeftModel.from_pretrained(detector.model, str(folder / ADAPTERS / task))
+        detector.model = adapted.merge_and_unload()
+        detector.model.eval()
+        _MERGED[key] = detector
+    return _MERGED[key]
+
+
+def make_bundled_detector(argument: str, *, task: Any = None, world: Any = None, rng: Any = None) -> Any:
+    """``--detector vlm[:device=...,threshold=P,finetuned=0|1]``: the small BLIP-2 trained here."""
+    finetuned, rest = _split_finetuned(argument)
+    options = DetectorOptions.parse(rest)
+    folder = folder_for(task)
+    if "threads=" not in rest:  # the bundled models are small: one thread each leaves cores for workers
+        options = replace(options, threads=1)
+    if "confirm=" not in rest:
+        options = replace(options, confirm=BUNDLED_CONFIRM)
+    if "views=" not in rest and folder == BUNDLED_WEIGHTS:  # the shifts were chosen on the arm's frames
+        options = replace(options, views=BUNDLED_VIEWS)
+    if not (folder / "config.json").is_file():
+        raise DetectorError(
+            f"no bundled weights in {str(folder)!r}; train them with 'doremi-bt detector train' "
+            "or use --detector blip2:DIR"
+        )
+    name = str(getattr(task, "name", ""))
+    if folder == HUMANOID_WEIGHTS and finetuned and (folder / ADAPTERS / name).is_dir():
+        return ThresholdedDetector(knows_the_task(_with_adapter(folder, options, name), task))
+    return ThresholdedDetector(knows_the_task(load_detector(folder, options), task))

@@ -1,0 +1,136 @@
+"""The humanoid world's scene sets: deterministic, balanced, labelled by the simulator, split apart."""
+
+from __future__ import annotations
+
+from collections import Counter
+
+import numpy as np
+import pytest
+
+pytest.importorskip("torch")
+
+from doremi_bt.errors import ConfigError
+from doremi_bt.vlm.dataset import DatasetConfig, SceneSet, generate_scenes
+from robots import humanoid_predicates as predicates
+from robots.humanoid_scene_questions import CAMERA_OF_KIND, KINDS
+from robots.humanoid_scenes import RandomHumanoidScenes, generate_humanoid_scenes
+from trees.humanoid_planner import NO_OBSTACLE, NOT_ON_SIDE, STANDING
+
+SIZE = 48
+
+
+@pytest.fixture(scope="module")
+def small_set() -> SceneSet:
+    return generate_humanoid_scenes(DatasetConfig(scenes=9, image_size_px=SIZE, seed=3))
+
+
+def test_same_config_gives_the_same_images_and_questions(small_set: SceneSet) -> None:
+    again = generate_humanoid_scenes(DatasetConfig(scenes=9, image_size_px=SIZE, seed=3))
+    assert np.array_equal(small_set.images, again.images)
+    assert small_set.questions == again.questions
+
+
+def test_shapes_and_arm_only_targets(small_set: SceneSet) -> None:
+    assert small_set.images.shape == (9, SIZE, SIZE, 3) and small_set.images.dtype == np.uint8
+    assert (small_set.masks == -1).all() and (small_set.supports == 0).all()
+    assert list(small_set.sources) == ["scene"] * 9
+    assert {q.kind for q in small_set.questions} <= set(KINDS)
+    # every image asks about one camera's kinds only (it is rendered from that camera)
+    for scene in range(9):
+        cameras = {CAMERA_OF_KIND[q.kind] for q in small_set.questions if q.scene == scene}
+        assert len(cameras) == 1
+
+
+def test_each_image_is_balanced(small_set: SceneSet) -> None:
+    for scene in range(9):
+        labels = [q.label for q in small_set.questions if q.scene == scene]
+        assert labels, f"scene {scene} has no question"
+        yes, no = sum(labels), len(labels) - sum(labels)
+        assert yes == no or (min(yes, no) == 0 and len(labels) == 1)
+
+
+def test_questions_use_the_planners_sentences(small_set: SceneSet) -> None:
+    course = {NO_OBSTACLE, *NOT_ON_SIDE}
+    for q in small_set.questions:
+        if q.kind.startswith("obstacle-avoidance"):
+            assert q.text in course
+        elif q.kind == "move-box:on_table":
+            assert q.text == "The box is on the gray table"
+        elif q.kind.endswith(":holding"):
+            assert q.text.startswith("The robot is holding the ")
+
+
+def test_labels_agree_with_the_simulator_state() -> None:
+    """Labels checked against the predicates, on the poses as each image was rendered."""
+    config = DatasetConfig(scenes=12, image_size_px=SIZE, seed=5)
+    scenes = RandomHumanoidScenes(config)
+    try:
+        for index in range(config.scenes):
+            frame = scenes.render(index)
+            world = scenes.world
+            for q in frame.questions:
+                if q.text == NO_OBSTACLE:
+                    assert q.label == predicates.path_clear(world)
+                elif q.text in NOT_ON_SIDE:
+                    side = q.text.rsplit(" ", 1)[1]
+                    assert q.label == (predicates.obstacle_side(world) != side)
+                elif q.text.startswith("The robot is holding the "):
+                    assert q.label == (world.held_object() == q.text.rsplit(" ", 1)[1])
+                elif q.text == STANDING:
+                    assert q.label == predicates.standing(world)
+                else:
+                    obj, table = q.text.removeprefix("The ").split(" is on the ")
+                    assert q.label == predicates.on(world, obj, table)
+    finally:
+        scenes.close()
+
+
+def test_hard_negatives_and_both_answers_appear() -> None:
+    scene_set = generate_humanoid_scenes(DatasetConfig(scenes=30, image_size_px=SIZE, seed=1))
+    counts = Counter((q.kind.split(":")[1], q.label) for q in scene_set.questions)
+    for what in ("obstacle", "holding", "on_table"):
+        assert counts[(what, True)] and counts[(what, False)], counts
+    assert sum(q.hard and not q.label for q in scene_set.questions) >= 5
+
+
+def test_splits_are_disjoint() -> None:
+    train = generate_humanoid_scenes(DatasetConfig(scenes=3, image_size_px=SIZE, seed=0, split="train"))
+    heldout = generate_humanoid_scenes(DatasetConfig(scenes=3, image_size_px=SIZE, seed=0, split="heldout"))
+    for image in heldout.images:
+        assert not any(np.array_equal(image, other) for other in train.images)
+
+
+def test_episode_frames_come_from_running_episodes() -> None:
+    scene_set = generate_humanoid_scenes(
+        DatasetConfig(scenes=0, episode_frames=4, image_size_px=SIZE, seed=2)
+    )
+    assert list(scene_set.sources) == ["episode"] * 4
+    assert len({q.scene for q in scene_set.questions}) == 4
+    assert all(q.kind in KINDS for q in scene_set.questions)
+
+
+def test_bad_palette_is_a_config_error() -> None:
+    with pytest.raises(ConfigError, match="palette"):
+        generate_humanoid_scenes(DatasetConfig(scenes=1, palette="mixed"))
+
+
+def test_reachable_through_generate_scenes() -> None:
+    """Through the installed ``doremi_bt.scene_sets`` entry point (pyproject.toml)."""
+    from doremi_bt.registry import SCENE_SETS
+
+    assert SCENE_SETS.get("humanoid") is generate_humanoid_scenes
+    scene_set = generate_scenes(DatasetConfig(scenes=2, image_size_px=SIZE, seed=4), world="humanoid")
+    assert len(scene_set.images) == 2
+
+
+def test_the_dataset_command_renders_a_humanoid_set(tmp_path, capsys) -> None:
+    from doremi_bt.cli import main
+
+    out = tmp_path / "humanoid.npz"
+    argv = ["detector", "dataset", "--world", "humanoid", "--scenes", "3", "--episode-frames", "0"]
+    assert main([*argv, "--image-size-px", "32", "--out", str(out)]) == 0  # palette named by default
+    assert SceneSet.load(out).images.shape == (3, 32, 32, 3)
+    assert main(["detector", "dataset", "--world", "moon", "--out", str(tmp_path / "x.npz")]) == 2
+    error = capsys.readouterr().err.strip()
+    assert error.count("\n") == 0 and "unknown scene-set generator 'moon'" in error and "humanoid" in error
+    assert not (tmp_path / "x.npz").exists()
