@@ -167,7 +167,10 @@ def test_replay_of_a_missing_tick_is_an_error(event_log, capsys):
 
 def test_replay_into_a_closed_pipe_ends_quietly(event_log):
     reader = subprocess.Popen(
-        [str(SCRIPT), "replay", str(event_log)], stdout=subprocess.PIPE, stderr=subprocess.PIPE
+        # --full writes more than a pipe holds (64 KB), so the reader surely leaves before the end
+        [str(SCRIPT), "replay", "--full", str(event_log)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
     )
     assert reader.stdout is not None and reader.stderr is not None
     reader.stdout.readline()

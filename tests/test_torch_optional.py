@@ -10,8 +10,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).parent.parent
 HEAVY = ("torch", "transformers", "tokenizers", "safetensors", "peft", "sentence_transformers")
-# The one module that may import torch at its top: the humanoid's policy, loaded when one is built.
-TORCH_AT_TOP = {"robots/torch_policy.py"}
+# The modules that may import torch at their top, each a torch.nn.Module imported only where torch is
+# needed: the humanoid's policy (loaded when one is built) and the colour-word network (training only).
+TORCH_AT_TOP = {"robots/torch_policy.py", "doremi_bt/vlm/colour_words.py"}
 
 # Run in a fresh interpreter where importing torch (or transformers) fails as if not installed.
 WITHOUT_TORCH = """

@@ -358,7 +358,7 @@ def test_the_train_command_defaults_are_the_train_configs() -> None:
     assert {"vision_steps", "language_steps", "joint_steps", "batch_images", "joint_lr"} <= set(shared)
     for name in shared:
         assert args[name] == getattr(recipe, name), name
-    assert recipe.vision_steps == 9000 and recipe.threads == 2  # the bundled weights' recipe (docs/vlm.md)
+    assert recipe.vision_steps == 9000 and recipe.threads == 2  # the grounding recipe (docs/vlm.md)
 
 
 @pytest.mark.parametrize(
