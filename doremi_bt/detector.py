@@ -15,7 +15,7 @@ import math
 import numbers
 import queue
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
@@ -209,6 +209,19 @@ class TimedDetector(DetectorWrapper):
 
     def __repr__(self) -> str:
         return f"TimedDetector({self.inner!r}, timeout_s={self.timeout_s:g})"
+
+
+class RecordingDetector(DetectorWrapper):
+    """``inner``, with every query also handed to ``keep(observation, constraint texts)`` first
+    (the scene sets keep the frames the loop asks about); the answers are ``inner``'s."""
+
+    def __init__(self, inner: Detector, keep: Callable[[Any, list[str]], None]) -> None:
+        super().__init__(inner)
+        self.keep = keep
+
+    def detect(self, observation: Any, constraints: Sequence[Constraint]) -> Any:
+        self.keep(observation, [c.text for c in constraints])
+        return self.inner.detect(observation, constraints)
 
 
 class LaggedDetector(DetectorWrapper):

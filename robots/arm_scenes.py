@@ -19,9 +19,9 @@ from typing import Any
 
 import numpy as np
 
+from doremi_bt.detector import RecordingDetector
 from doremi_bt.errors import ConfigError
 from doremi_bt.facts import Fact, parse_fact
-from doremi_bt.plan import Constraint
 from doremi_bt.vlm.dataset import (
     COLORS,
     HELDOUT_ON_PAIRS,
@@ -329,18 +329,6 @@ class Frame:
         self.jittered = jittered
 
 
-class _FrameRecorder:
-    """Passes every query to the episode's detector and hands the observation to ``keep``."""
-
-    def __init__(self, inner: Any, keep: Any) -> None:
-        self.inner = inner
-        self.keep = keep
-
-    def detect(self, observation: Any, constraints: Sequence[Constraint]) -> Any:
-        self.keep(observation, [c.text for c in constraints])
-        return self.inner.detect(observation, constraints)
-
-
 class EpisodeFrames:
     """Runs DoReMi episodes of the arm tasks and keeps frames of its detector queries.
 
@@ -405,7 +393,7 @@ class EpisodeFrames:
             jittered = place_camera(episode.world, self.config.camera_jitter, self.rng)
             apply_look(episode.world, look)
             try:
-                episode.detector = _FrameRecorder(episode.detector, keep)
+                episode.detector = RecordingDetector(episode.detector, keep)
                 episode.build()
                 episode.run()
             finally:

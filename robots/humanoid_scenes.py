@@ -20,15 +20,14 @@ Question kinds are ``"<task>:<what>"``, e.g. ``"move-box:holding"`` (see ``KINDS
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 import pybullet as p
 
+from doremi_bt.detector import RecordingDetector
 from doremi_bt.errors import ConfigError
-from doremi_bt.plan import Constraint
 from doremi_bt.vlm.dataset import COLORS, SPLIT_SEED_OFFSET, DatasetConfig, Question, SceneSet
 from robots.humanoid_scene_questions import (
     BOX_DESTINATION,
@@ -299,18 +298,6 @@ def _distinct_foods(count: int, rng: np.random.Generator) -> list[str]:
     return chosen[:count]
 
 
-class _FrameRecorder:
-    """Passes every query to the episode's detector and hands the observation to ``keep``."""
-
-    def __init__(self, inner: Any, keep: Any) -> None:
-        self.inner = inner
-        self.keep = keep
-
-    def detect(self, observation: Any, constraints: Sequence[Constraint]) -> Any:
-        self.keep(observation, [c.text for c in constraints])
-        return self.inner.detect(observation, constraints)
-
-
 class HumanoidEpisodeFrames:
     """Runs DoReMi episodes of the humanoid tasks and keeps frames of their detector queries,
     one image per camera the kept query's questions need."""
@@ -378,7 +365,7 @@ class HumanoidEpisodeFrames:
             task, episode_start = spec.task, len(frames)
             episode, _ = build_episode(spec)
             try:
-                episode.detector = _FrameRecorder(episode.detector, keep)
+                episode.detector = RecordingDetector(episode.detector, keep)
                 episode.build()
                 episode.run()
             finally:

@@ -186,63 +186,43 @@ def train(
         train_vision(model, processor, scenes, config, log)
         save()  # a tower to resume from (--vision-from)
         log(f"vision tower saved to {out}")
-    query_head = None  # a set without object masks has no query-head targets
-    if masked:
-        query_head = train_language(model, processor, bank, scenes, config, log, yes_no, checkpoint)
-    else:
-        _train_language_with_tower(model, processor, bank, scenes, config, log, yes_no, checkpoint)
-    if config.joint_steps:
+
+    def joint(steps: int, lr: float, batch_images: int, stream: int, **options: Any) -> None:
         train_joint(
             model,
             processor,
             bank,
             scenes,
-            config.joint_steps,
-            config.joint_lr,
-            config.batch_images // 2,
-            np.random.default_rng([config.seed, 3]),
+            steps,
+            lr,
+            batch_images,
+            np.random.default_rng([config.seed, stream]),
             log,
             yes_no,
             log_every=config.log_every,
             checkpoint=checkpoint,
             checkpoint_every=config.checkpoint_every,
-            query_head=query_head,
             shift_px=config.shift_px,
+            **options,
         )
+
+    query_head = None  # a set without object masks has no query-head targets
+    if masked:
+        query_head = train_language(model, processor, bank, scenes, config, log, yes_no, checkpoint)
+    else:
+        # A frozen tower would be the random one (no stage 1), so the language stage trains it too:
+        # no feature cache, one vision pass per image and all its questions, at the language rate.
+        # No query head: it is taught block slots, which these sets do not have.
+        log("no object masks in the set: query head skipped; language stage trains the vision tower too")
+        joint(
+            config.language_steps,
+            config.language_lr,
+            config.batch_images,
+            2,
+            label="language (tower trained)",
+        )
+    if config.joint_steps:
+        joint(config.joint_steps, config.joint_lr, config.batch_images // 2, 3, query_head=query_head)
     checkpoint("done")
     log(f"wrote {out}")
     return out
-
-
-def _train_language_with_tower(
-    model: Any,
-    processor: Any,
-    bank: QuestionBank,
-    scenes: SceneSet,
-    config: TrainConfig,
-    log: Callable[[str], None],
-    yes_no: tuple[list[int], list[int]],
-    checkpoint: Callable[[str], None],
-) -> None:
-    """Stage 2 for a set without object masks: the tower is not frozen (a frozen tower would be the
-    random one, or one trained on other scenes), so there is no feature cache: ``batch_images``
-    images a step, one vision pass each, all their questions (``train_joint``'s step), at the
-    language rate. No query head: it is taught block slots, which these sets do not have."""
-    log("no object masks in the set: query head skipped; language stage trains the vision tower too")
-    train_joint(
-        model,
-        processor,
-        bank,
-        scenes,
-        config.language_steps,
-        config.language_lr,
-        config.batch_images,
-        np.random.default_rng([config.seed, 2]),
-        log,
-        yes_no,
-        label="language (tower trained)",
-        log_every=config.log_every,
-        checkpoint=checkpoint,
-        checkpoint_every=config.checkpoint_every,
-        shift_px=config.shift_px,
-    )
