@@ -58,7 +58,7 @@ def humanoid_set(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return scenes.save(tmp_path_factory.mktemp("humanoid") / "train.npz")
 
 
-def test_a_set_without_object_masks_trains_the_tower_with_the_questions(
+def test_a_set_without_object_masks_teaches_the_tower_its_question_sentences(
     humanoid_set: Path, tmp_path: Path
 ) -> None:
     from doremi_bt.vlm.detector import Blip2Detector
@@ -68,8 +68,9 @@ def test_a_set_without_object_masks_trains_the_tower_with_the_questions(
     lines: list[str] = []
     out = train(tiny_config(TrainConfig(str(humanoid_set), str(tmp_path / "model"))), echo=lines.append)
     log = "\n".join(lines)
-    assert "stage 1 skipped: no object masks" in log and "vision step" not in log
-    assert "query head skipped" in log and "language (tower trained) step 3/3" in log
+    assert "question sentences (no object masks" in log and "(sentence head)" in log
+    assert "vision step 3/3" in log and "role accuracy" not in log  # not the arm's per-patch stage
+    assert "no query head" in log and "cached vision features" in log and "language step 3/3" in log
     assert "joint step 2/2" in log and "box" in log.split("vocabulary:")[1].splitlines()[0]
     assert json.loads((out / "training.json").read_text())["stage"] == "done"
     assert not (out / "colour_words.safetensors").exists()  # no colour-word network for these sets
@@ -92,3 +93,37 @@ def test_resuming_a_model_of_another_vocabulary_is_a_config_error(humanoid_set: 
     config = tiny_config(TrainConfig(str(humanoid_set), str(tmp_path / "model"), resume_from=str(arm_model)))
     with pytest.raises(ConfigError, match="another vocabulary"):
         train(config, echo=None)
+
+
+def test_eval_groups_humanoid_questions_by_task_beside_the_papers_rows(humanoid_set: Path) -> None:
+    from doremi_bt.vlm.dataset import SceneSet
+    from doremi_bt.vlm.evaluate import paper_rows, summarise
+
+    scenes = SceneSet.load(str(humanoid_set))
+    truth = [1.0 if q.label else 0.0 for q in scenes.questions]
+    flipped = [
+        1.0 - p if q.kind.startswith("move-box:") else p for p, q in zip(truth, scenes.questions, strict=True)
+    ]
+    result = summarise(scenes, flipped)
+    tasks = {q.kind.split(":")[0] for q in scenes.questions}
+    assert {k for k in result.by_group if k.startswith("task=")} == {f"task={t}" for t in tasks}
+    for task in tasks:
+        counts = result.by_group[f"task={task}"]
+        assert counts.total == sum(q.kind.startswith(f"{task}:") for q in scenes.questions)
+        assert counts.accuracy == (0.0 if task == "move-box" else 1.0)
+    rows = paper_rows(result)
+    if "move-box" in tasks:  # the paper's after-finetune move-box counts: 140 0 2 26
+        assert "TP 140  FN 0  FP 2  TN 26" in rows and "after finetune" in rows
+    assert rows.count("ours") == len(tasks)
+
+
+def test_sentence_targets_hold_each_asked_label_and_nothing_else(humanoid_set: Path) -> None:
+    from doremi_bt.vlm.dataset import SceneSet
+    from doremi_bt.vlm.sentence_stage import sentence_targets
+
+    scenes = SceneSet.load(str(humanoid_set))
+    sentences, targets = sentence_targets(scenes)
+    assert sentences == sorted(set(sentences)) and targets.shape == (len(scenes.images), len(sentences))
+    for question in scenes.questions:
+        assert targets[question.scene, sentences.index(question.text)] == int(question.label)
+    assert int((targets >= 0).sum()) == len({(q.scene, q.text) for q in scenes.questions})

@@ -96,7 +96,9 @@ def add_commands(subparsers: Any) -> None:
 
     finetune = commands.add_parser("finetune", help="LoRA-adapt a detector to a new scene set (peft)")
     finetune.add_argument("--model", default=None, help="checkpoint folder (default: the bundled weights)")
-    finetune.add_argument("--adapt-set", required=True, help="scene set to take the small training set from")
+    finetune.add_argument(
+        "--adapt-set", required=True, help="scene set(s), comma-separated, to draw the pairs from"
+    )
     finetune.add_argument(
         "--eval-set", required=True, help="scene set for the before/after confusion matrices"
     )
@@ -180,7 +182,7 @@ def _eval(args: argparse.Namespace) -> int:
 
     from doremi_bt.vlm.dataset import SceneSet
     from doremi_bt.vlm.detector import DetectorOptions, check_model_folder, default_views
-    from doremi_bt.vlm.evaluate import evaluate_model
+    from doremi_bt.vlm.evaluate import evaluate_model, paper_rows
 
     views = args.views if args.views is not None else default_views(args.model)
     DetectorOptions(views=views)  # the detector's check: a clear error before anything loads
@@ -196,10 +198,15 @@ def _eval(args: argparse.Namespace) -> int:
         "positive = the constraint holds"
     )
     print(result.table())
+    beside_paper = paper_rows(result)
+    if beside_paper:
+        print("per humanoid task, beside the paper's (appendix) before/after-finetune rows:")
+        print(beside_paper)
     return 0
 
 
 def _finetune(args: argparse.Namespace) -> int:
+    from doremi_bt.vlm.evaluate import paper_rows
     from doremi_bt.vlm.finetune import FinetuneConfig, finetune
 
     config = FinetuneConfig(
@@ -220,6 +227,10 @@ def _finetune(args: argparse.Namespace) -> int:
     print(result.before.table())
     print("after fine-tuning:")
     print(result.after.table())
+    beside_paper = paper_rows(result.after)
+    if beside_paper:
+        print("after fine-tuning, per humanoid task, beside the paper's rows:")
+        print(beside_paper)
     print(f"wrote {result.out_dir} (merged checkpoint) and {result.out_dir / 'adapter'}")
     return 0
 

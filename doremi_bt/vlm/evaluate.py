@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from doremi_bt.detector import PAPER_CONFUSION
 from doremi_bt.vlm.colours import UNSEEN_COLOURS
 from doremi_bt.vlm.dataset import HELDOUT_ON_PAIRS, SceneSet
 
@@ -85,16 +86,20 @@ def summarise(scenes: SceneSet, probabilities: Sequence[float], threshold: float
     assert scenes.jittered is not None and scenes.palettes is not None
     for i, question in enumerate(scenes.questions):
         groups.setdefault(f"kind={question.kind}", []).append(i)
+        if ":" in question.kind:  # humanoid kinds are "task:what"
+            groups.setdefault(f"task={question.kind.split(':')[0]}", []).append(i)
         groups.setdefault(f"source={scenes.source_of(question.scene)}", []).append(i)
         moved = bool(scenes.jittered[question.scene])
-        palette = str(scenes.palettes[question.scene])
-        groups.setdefault(f"palette={palette}", []).append(i)
-        if palette == "named" and not moved:
-            groups.setdefault("named colours, fixed camera", []).append(i)
         if moved:
             groups.setdefault("camera jitter", []).append(i)
         if question.hard:
             groups.setdefault("hard negatives", []).append(i)
+        if ":" in question.kind:  # the groups below are the arm's block colours ("orange" is a food)
+            continue
+        palette = str(scenes.palettes[question.scene])
+        groups.setdefault(f"palette={palette}", []).append(i)
+        if palette == "named" and not moved:
+            groups.setdefault("named colours, fixed camera", []).append(i)
         if _heldout_pair(question.text):
             groups.setdefault("held-out colour pairs", []).append(i)
         if _unseen_colour(question.text):
@@ -104,6 +109,25 @@ def summarise(scenes: SceneSet, probabilities: Sequence[float], threshold: float
         for name, rows in sorted(groups.items())
     }
     return Evaluation(Confusion.from_predictions(labels, predicted), by_group)
+
+
+# A humanoid task's name here -> its name in the paper's confusion table.
+PAPER_TASK_OF = {"obstacle-avoidance": "obstacle", "move-box": "move_box", "prepare-food": "prepare_food"}
+
+
+def paper_rows(evaluation: Evaluation) -> str:
+    """The paper's before/after-finetune confusion rows of each humanoid task the evaluation has
+    (its ``task=`` groups), each under our row for that task; "" when it has none."""
+    lines = []
+    for task, paper_task in PAPER_TASK_OF.items():
+        ours = evaluation.by_group.get(f"task={task}")
+        if ours is None:
+            continue
+        lines.append(f"{task:<22}  ours   {ours.row()}")
+        for phase in ("before_finetune", "after_finetune"):
+            paper = Confusion(*PAPER_CONFUSION[(paper_task, phase)])
+            lines.append(f"{'':<22}  paper, {phase.replace('_', ' ')}  {paper.row()}")
+    return "\n".join(lines)
 
 
 def model_probabilities(

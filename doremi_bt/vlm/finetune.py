@@ -121,7 +121,7 @@ def finetune(config: FinetuneConfig, echo: Any = print) -> FinetuneResult:
     tokenizer = AutoTokenizer.from_pretrained(folder, local_files_only=True)
     processor = AutoImageProcessor.from_pretrained(folder, local_files_only=True)
     rng = np.random.default_rng([config.seed, 7])
-    adapt = subset(SceneSet.load(config.adapt_set), config.pairs, rng, config.task)
+    adapt = subset(SceneSet.load_many(config.adapt_set), config.pairs, rng, config.task)
     evaluation_set = subset(SceneSet.load(config.eval_set), None, rng, config.task)
     before = evaluate_model(model, tokenizer, processor, evaluation_set)
     echo(f"before: {before.summary()}")

@@ -184,15 +184,17 @@ def train_language(
     log: Callable[[str], None],
     yes_no: tuple[list[int], list[int]],
     checkpoint: Callable[[str], None],
+    with_query_head: bool = True,
 ) -> Any:
-    """Stage 2 with the vision tower frozen; returns the auxiliary query head (or None) for stage 3."""
+    """Stage 2 with the vision tower frozen; returns the auxiliary query head (or None: not
+    wanted, a set without block slots, or too few query tokens) for stage 3."""
     import torch
 
     for parameter in model.vision_model.parameters():
         parameter.requires_grad_(False)
     cache = cached_vision_features(model, processor, scenes.images)
     log(f"cached vision features {tuple(cache.shape)}")
-    query_head = query_support_head(model, config.seed)
+    query_head = query_support_head(model, config.seed) if with_query_head else None
     targets = QueryTargets(scenes, model) if query_head is not None else None
     parameters = [p for p in model.parameters() if p.requires_grad]
     parameters += list(query_head.parameters()) if query_head is not None else []

@@ -10,8 +10,9 @@
    vision pass.
 
 A set without object masks (the humanoid's: every mask pixel -1, every support "absent") has no
-stage-1 targets and nothing for the query head, so :func:`train` skips both and trains the tower
-with the questions instead (see :func:`has_object_masks`). Its question words that the arm
+per-patch targets and nothing for the query head: its stage 1 teaches the tower the answers to the
+set's question sentences instead (``doremi_bt.vlm.sentence_stage``), and stage 2 runs without the
+query head (see :func:`has_object_masks`). Its question words that the arm
 vocabulary lacks ("box", "apple", ...) join the tokenizer (``model.vocabulary``); an arm set adds
 none, so its vocabulary and token ids are the arm model's.
 
@@ -44,6 +45,7 @@ from doremi_bt.vlm.model import (
 )
 from doremi_bt.vlm.prompt import answer_token_ids
 from doremi_bt.vlm.question_stages import QuestionBank, train_joint, train_language
+from doremi_bt.vlm.sentence_stage import train_vision_on_sentences
 from doremi_bt.vlm.train_config import TrainConfig
 from doremi_bt.vlm.vision_stage import train_vision
 
@@ -177,52 +179,34 @@ def train(
     elif config.vision_from:
         _load_weights(model, config.vision_from, "vision_model.")
         log(f"vision tower from {config.vision_from} (stage 1 skipped)")
-    elif not masked:
-        log(
-            "stage 1 skipped: no object masks in the set (no per-patch targets); "
-            "give --vision-from to start from a trained tower"
-        )
     else:
-        train_vision(model, processor, scenes, config, log)
+        (train_vision if masked else train_vision_on_sentences)(model, processor, scenes, config, log)
         save()  # a tower to resume from (--vision-from)
         log(f"vision tower saved to {out}")
 
-    def joint(steps: int, lr: float, batch_images: int, stream: int, **options: Any) -> None:
+    if not masked:
+        log("no object masks in the set: no query head (it is taught block slots)")
+    query_head = train_language(
+        model, processor, bank, scenes, config, log, yes_no, checkpoint, with_query_head=masked
+    )
+    if config.joint_steps:
         train_joint(
             model,
             processor,
             bank,
             scenes,
-            steps,
-            lr,
-            batch_images,
-            np.random.default_rng([config.seed, stream]),
+            config.joint_steps,
+            config.joint_lr,
+            config.batch_images // 2,
+            np.random.default_rng([config.seed, 3]),
             log,
             yes_no,
             log_every=config.log_every,
             checkpoint=checkpoint,
             checkpoint_every=config.checkpoint_every,
+            query_head=query_head,
             shift_px=config.shift_px,
-            **options,
         )
-
-    query_head = None  # a set without object masks has no query-head targets
-    if masked:
-        query_head = train_language(model, processor, bank, scenes, config, log, yes_no, checkpoint)
-    else:
-        # A frozen tower would be the random one (no stage 1), so the language stage trains it too:
-        # no feature cache, one vision pass per image and all its questions, at the language rate.
-        # No query head: it is taught block slots, which these sets do not have.
-        log("no object masks in the set: query head skipped; language stage trains the vision tower too")
-        joint(
-            config.language_steps,
-            config.language_lr,
-            config.batch_images,
-            2,
-            label="language (tower trained)",
-        )
-    if config.joint_steps:
-        joint(config.joint_steps, config.joint_lr, config.batch_images // 2, 3, query_head=query_head)
     checkpoint("done")
     log(f"wrote {out}")
     return out

@@ -1,0 +1,81 @@
+"""Learned detectors beside the oracle in the loop: DoReMi episodes of a few cases (a task and its
+options), the same seeds for every detector, and a table of successes with the gap to the oracle.
+``bench_grounding`` (the arm's colours) and ``bench_humanoid_loop`` (the humanoid's tasks) use it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections import Counter
+from collections.abc import Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from typing import Any
+
+from doremi_bt.errors import DoremiError
+from doremi_bt.runner import RunSpec, run
+
+TARGET_POINTS = 10  # a learned detector within this many points of the oracle
+
+# case name -> (task, task options)
+Cases = Mapping[str, tuple[str, Mapping[str, Any]]]
+
+
+def _episode(job: tuple[str, str, str, Mapping[str, Any], int]) -> tuple[str, str, bool, str | None]:
+    case, detector, task, options, seed = job
+    spec = RunSpec(task=task, strategy="doremi", seed=seed, detector=detector, task_options=dict(options))
+    record = run(spec)
+    return case, detector, record.success, record.failure_reason
+
+
+def loop_table(cases: Cases, learned: Sequence[str], seeds: int, workers: int) -> str:
+    """Run every case with each learned detector and the oracle over seeds 0..seeds-1; the table
+    and each learned detector's failure reasons, as text."""
+    detectors = (*learned, "oracle")
+    jobs = [(c, d, t, o, s) for c, (t, o) in cases.items() for d in detectors for s in range(seeds)]
+    start = time.perf_counter()
+    with ProcessPoolExecutor(workers) as pool:
+        results = list(pool.map(_episode, jobs))
+    wins = Counter((c, d) for c, d, ok, _ in results if ok)
+    reasons = Counter((d, c, r) for c, d, ok, r in results if not ok and d != "oracle")
+    took = time.perf_counter() - start
+    lines = [
+        f"DoReMi, seeds 0..{seeds - 1}; {len(results)} episodes in {took:.0f} s",
+        "| case | " + " | ".join(detectors) + f" | gap to the oracle [points] | within {TARGET_POINTS} |",
+        "|---|" + "---|" * (len(detectors) + 2),
+    ]
+    for case in cases:
+        oracle = wins[(case, "oracle")]
+        gaps = [100 * (oracle - wins[(case, d)]) / seeds for d in learned]
+        met = "/".join("yes" if gap <= TARGET_POINTS else "no" for gap in gaps)
+        counts = " | ".join(f"{wins[(case, d)]}/{seeds}" for d in detectors)
+        lines.append(f"| {case} | {counts} | {'/'.join(f'{g:.0f}' for g in gaps)} | {met} |")
+    for (detector, case, reason), count in sorted(reasons.items(), key=str):
+        lines.append(f"  {detector} failures, {case}: {count} x {reason}")
+    return "\n".join(lines)
+
+
+def loop_main(cases: Cases, description: str, default_detectors: str) -> None:
+    """A script's main: its arguments, the table on stdout; a bad spec is one line and exit 2."""
+    parser = argparse.ArgumentParser(
+        description=description, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument(
+        "--detector",
+        default=default_detectors,
+        help=f"learned detector specs separated by ';' (a spec may hold commas; default {default_detectors})",
+    )
+    parser.add_argument("--seeds", type=int, default=10)
+    parser.add_argument("--workers", type=int, default=2)
+    args = parser.parse_args()
+    if args.seeds < 1 or args.workers < 1:
+        parser.error("--seeds and --workers take integers >= 1")
+    detectors = [d.strip() for d in args.detector.split(";") if d.strip()]
+    if not detectors:
+        parser.error("--detector names no detector")
+    try:
+        print(loop_table(cases, detectors, args.seeds, args.workers))
+    except DoremiError as error:
+        print(f"{parser.prog}: error: {error}", file=sys.stderr)
+        sys.exit(2)

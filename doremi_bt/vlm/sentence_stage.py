@@ -1,0 +1,89 @@
+"""Stage 1 for scene sets without object masks (the humanoid's): the vision tower learns each
+image's answers directly.
+
+An arm set teaches the tower per-patch object targets (``vision_stage``); a humanoid set has no
+masks, only its questions. Every distinct question sentence ("The robot is holding the box",
+"The obstacle is not on the left", ...) gets one output of a per-patch linear head, pooled over
+the image's tokens by a soft maximum (so a small object's few patches can carry the answer and
+the side of an obstacle stays readable), and is taught the labels of the images that were asked
+it. Without this stage the tower learns only through the language model, whose first thousand
+steps learn each question's prior (measured: answers constant per question kind, 78.6% held-out).
+The head is dropped afterwards; stages 2 and 3 then run as for an arm set.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from doremi_bt.vlm.dataset import SceneSet
+from doremi_bt.vlm.optim import adamw, warmup_cosine
+from doremi_bt.vlm.pixels import pixels_from_uint8
+from doremi_bt.vlm.train_config import TrainConfig
+from doremi_bt.vlm.vision_stage import shifted
+
+
+def sentence_targets(scenes: SceneSet) -> tuple[list[str], np.ndarray]:
+    """The set's distinct question sentences (sorted, case kept) and per image each one's label:
+    (N, S) of 1 (holds), 0 (does not) or -1 (not asked of that image)."""
+    sentences = sorted({q.text for q in scenes.questions})
+    column = {text: k for k, text in enumerate(sentences)}
+    targets = np.full((len(scenes.images), len(sentences)), -1, dtype=np.int8)
+    for question in scenes.questions:
+        targets[question.scene, column[question.text]] = int(question.label)
+    return sentences, targets
+
+
+def pooled_logits(head: Any, tokens: Any) -> Any:
+    """Per sentence, the soft maximum over the image's tokens of the head's per-token logits."""
+    import torch
+
+    return torch.logsumexp(head(tokens), dim=1) - math.log(tokens.shape[1])
+
+
+def train_vision_on_sentences(
+    model: Any, processor: Any, scenes: SceneSet, config: TrainConfig, log: Callable[[str], None]
+) -> None:
+    """Stage 1 without masks: ``config.vision_steps`` steps of the tower and a sentence head."""
+    import torch
+
+    vision = model.vision_model
+    sentences, targets = sentence_targets(scenes)
+    head = torch.nn.Linear(vision.config.hidden_size, len(sentences))
+    with torch.no_grad():
+        generator = torch.Generator().manual_seed(config.seed + 1)
+        head.weight.copy_(torch.randn(head.weight.shape, generator=generator) * 0.02)
+        head.bias.zero_()
+    parameters = [*vision.parameters(), *head.parameters()]
+    optimizer = adamw(parameters, config.vision_lr)
+    schedule = warmup_cosine(optimizer, config.vision_steps)
+    rng = np.random.default_rng([config.seed, 1])
+    log(f"vision stage on {len(sentences)} question sentences (no object masks in the set)")
+    vision.train()
+    running = []
+    for step in range(config.vision_steps):
+        batch = rng.integers(0, len(scenes.images), size=config.batch_images)
+        images, _ = shifted(scenes.images[batch], scenes.masks[batch], config.shift_px, rng)
+        tokens = vision(pixel_values=pixels_from_uint8(images, processor)).last_hidden_state
+        logits = pooled_logits(head, tokens)
+        wanted = torch.from_numpy(targets[batch].astype(np.float32))
+        asked = wanted >= 0
+        loss = torch.nn.functional.binary_cross_entropy_with_logits(logits[asked], wanted[asked])
+        optimizer.zero_grad()
+        loss.backward()  # type: ignore[no-untyped-call]
+        torch.nn.utils.clip_grad_norm_(parameters, 1.0)
+        optimizer.step()
+        schedule.step()
+        accuracy = ((logits.detach()[asked] > 0).float() == wanted[asked]).float().mean()
+        running.append((float(loss.detach()), float(accuracy)))
+        if (step + 1) % config.log_every == 0:
+            loss_mean, accuracy_mean = np.mean(running, axis=0)
+            log(
+                f"vision step {step + 1}/{config.vision_steps}: loss {loss_mean:.4f}, "
+                f"answer accuracy {accuracy_mean:.3f} (sentence head)"
+            )
+            running = []
+    vision.eval()
