@@ -43,6 +43,9 @@ class Task:
     """Base of every task. Subclasses validate their options in ``__init__`` and build the world."""
 
     name: ClassVar[str] = ""
+    # The world its scenes come from, as ``--world`` names it ("arm", "humanoid"): which bundled
+    # detector sees them (a vocabulary cannot tell: the humanoid's includes the arm's words).
+    world_name: ClassVar[str] = ""
     time_limit_s: float = defaults.TIME_LIMIT_S
     # [s] how long the goal must go on holding after the plan ends (0: reaching it is an event)
     settle_s: float = defaults.SETTLE_S

@@ -35,7 +35,7 @@ OBSTACLE_HALF_M = (0.3, 0.8, 0.75)  # [m] half extents (depth, width, height) of
 OBSTACLE_AHEAD_M = 3.0  # [m] an obstacle appears this far ahead of the torso
 # What the detector says of an obstacle in front: the side of the heading its centre is on.
 OBSTACLE_SIDE_SENTENCES = ("The obstacle is on the left", "The obstacle is on the right")
-CAMERA_SIZE_PX = 64
+CAMERA_SIZE_PX = 128  # [px] the learned detector's input size: its scene sets are rendered at it
 CAMERA_FOV_DEG = 70.0
 CAMERA_PITCH_DEG = -15.0  # the head camera looks slightly down
 PLACE_KINDS = ("table", "zone", "line")

@@ -5,9 +5,11 @@ running posture recorded from the policy, the torso anywhere, and per image one 
 
 - obstacle-avoidance (head camera): no obstacle, or one or two walls in front, just beside the
   corridor, or just beyond its 4 m reach;
-- move-box (chase camera): the box held, on the gray table or the sofa, just dropped beside the
-  robot, or on the floor beside the table;
-- prepare-food (chase camera): foods on the dining table or a stand, one held, some beside the table.
+- move-box (chase camera): the box held (facing a table, or carried out on the floor between
+  places), on the gray table or the sofa, just dropped beside the robot, or on the floor beside
+  the table;
+- prepare-food (chase camera): foods on the dining table or a stand, one held (sometimes carried
+  out on the floor), some beside the table.
 
 Episode frames (:class:`HumanoidEpisodeFrames`) are the detector queries of DoReMi episodes of the
 three tasks (oracle detector, drops and pick failures on), each kept with some probability and
@@ -199,6 +201,14 @@ class RandomHumanoidScenes:
         self.world.set_torso_pose((float(x), float(y), float(rng.uniform(0.15, 0.25))), rpy)
         self.world._fallen = True  # what a fall sets when the world steps (robots.humanoid_world)
 
+    def _out_on_the_floor(self, rng: np.random.Generator) -> None:
+        """The robot between places, facing anywhere: a walk with (or without) its load, no table in
+        front (facing a table only, the detector learnt "holding" from the table behind the load)."""
+        angle, radius = rng.uniform(0, 2 * math.pi), rng.uniform(8.0, 30.0)
+        self._pose_robot(
+            radius * np.array([math.cos(angle), math.sin(angle)]), rng.uniform(-math.pi, math.pi), rng
+        )
+
     def _face_table(self, table: str, rng: np.random.Generator) -> None:
         """The robot 0.8-1.8 m from the table, roughly facing it (so the chase camera shows it)."""
         centre = self.world.position_of(table)[:2]
@@ -229,9 +239,11 @@ class RandomHumanoidScenes:
     def _move_box(self, rng: np.random.Generator) -> list[str]:
         table = BOX_DESTINATION if rng.random() < 0.7 else "sofa"
         self._face_table(table, rng)
-        case = rng.choice(["held", "on_table", "on_other", "dropped", "beside_table"])
+        case = rng.choice(["held", "carried", "on_table", "on_other", "dropped", "beside_table"])
         centre = self.world.position_of(table)[:2]
-        if case == "held":
+        if case in ("carried", "dropped") and rng.random() < 0.7:
+            self._out_on_the_floor(rng)
+        if case in ("held", "carried"):
             self._hold("box")
         elif case == "on_table":
             self._on_table("box", table, rng)
@@ -249,6 +261,8 @@ class RandomHumanoidScenes:
         foods = _distinct_foods(int(rng.integers(2, 5)), rng)
         centre = self.world.position_of(table)[:2]
         held = foods[0] if rng.random() < 0.5 else None
+        if held is not None and rng.random() < 0.4:
+            self._out_on_the_floor(rng)  # carrying it to the table
         if held is not None:
             self._hold(held)
         for food in foods[1:] if held else foods:

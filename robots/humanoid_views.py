@@ -43,9 +43,11 @@ CAMERA_OF_WHAT: dict[str, str] = {
     "on_table": "chase",
     "standing": "chase",
 }
-CHASE_BACK_M = 1.9  # [m] the chase camera behind the torso
-CHASE_SIDE_RAD = math.radians(35.0)  # over the left shoulder, so the chest's load is not hidden
-CHASE_UP_M = 0.9  # [m] above the torso
+CHASE_BACK_M = 2.2  # [m] the chase camera behind the torso
+# Well to the left, so the robot stands beside a table it faces, not over it: from 35° (and 0.9 m
+# up) the body hid the table top, and a box on it looked like a box held (never read as on it).
+CHASE_SIDE_RAD = math.radians(70.0)
+CHASE_UP_M = 1.2  # [m] above the torso
 CHASE_FOV_DEG = 60.0
 
 

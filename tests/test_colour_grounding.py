@@ -205,9 +205,13 @@ def test_vlm_picks_the_bundled_folder_whose_words_the_task_uses(tmp_path: object
         bundled.folder_for(make_task("stack", {"order": "purple,red,cyan,orange"})) == bundled.BUNDLED_WEIGHTS
     )
     assert "box" not in bundled.vocabulary(bundled.BUNDLED_WEIGHTS)
-    if "box" in bundled.vocabulary(bundled.HUMANOID_WEIGHTS):
-        assert bundled.folder_for(make_task("move-box", {})) == bundled.HUMANOID_WEIGHTS
+    for humanoid_task in ("move-box", "obstacle-avoidance", "prepare-food"):  # by world, not by words
+        assert bundled.folder_for(make_task(humanoid_task, {})) == bundled.HUMANOID_WEIGHTS
+    assert "purple" in bundled.vocabulary(bundled.HUMANOID_WEIGHTS)  # yet a purple stack is the arm's
+    assert bundled.folder_for(make_task("stack", {"order": "purple,red"})) == bundled.BUNDLED_WEIGHTS
     assert bundled._split_finetuned("threshold=0.6,finetuned=0") == (False, "threshold=0.6")
-    assert bundled._split_finetuned("") == (True, "")
+    assert bundled._split_finetuned("") == (None, "")
+    with pytest.raises(ConfigError, match="no fine-tuned adapter for the task 'stack'"):
+        bundled.make_bundled_detector("finetuned=1", task=make_task("stack", {}))
     with pytest.raises(ConfigError, match="finetuned=0 or finetuned=1"):
         bundled._split_finetuned("finetuned=yes")

@@ -85,6 +85,27 @@ def test_labels_agree_with_the_simulator_state() -> None:
         scenes.close()
 
 
+def test_loads_are_also_carried_out_on_the_floor_far_from_every_table() -> None:
+    """ "Holding" must be read from the load, not from a table behind it: some layouts that hold
+    something stand the robot between places, and others face a table."""
+    from robots.humanoid_scenes import LAYOUT_PLACES
+
+    config = DatasetConfig(scenes=90, image_size_px=SIZE, seed=2)
+    scenes = RandomHumanoidScenes(config)
+    nearest_table_m = []
+    try:
+        for index in range(config.scenes):
+            scenes.render(index)
+            if scenes.world.held_object() is not None:
+                xy = scenes.world.torso_position()[:2]
+                nearest_table_m.append(
+                    min(float(np.linalg.norm(xy - np.array(at))) for _, at in LAYOUT_PLACES)
+                )
+    finally:
+        scenes.close()
+    assert any(d > 5.0 for d in nearest_table_m) and any(d < 2.5 for d in nearest_table_m), nearest_table_m
+
+
 def test_hard_negatives_and_both_answers_appear() -> None:
     scene_set = generate_humanoid_scenes(DatasetConfig(scenes=30, image_size_px=SIZE, seed=1))
     counts = Counter((q.kind.split(":")[1], q.label) for q in scene_set.questions)

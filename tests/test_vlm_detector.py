@@ -323,8 +323,11 @@ def test_the_default_image_size_is_the_arm_cameras() -> None:
     # doremi_bt.vlm may not import the simulator, so the size is written twice: keep them equal
     from doremi_bt.vlm.dataset import DEFAULT_IMAGE_SIZE_PX
     from robots.arm_world import CAMERA_SIZE_PX
+    from robots.humanoid_config import CAMERA_SIZE_PX as HUMANOID_CAMERA_SIZE_PX
 
-    assert DEFAULT_IMAGE_SIZE_PX == CAMERA_SIZE_PX == SmallBlip2Spec().image_size_px
+    assert (
+        DEFAULT_IMAGE_SIZE_PX == CAMERA_SIZE_PX == HUMANOID_CAMERA_SIZE_PX == SmallBlip2Spec().image_size_px
+    )
     assert SmallBlip2Spec() == SmallBlip2Spec.for_image_size(CAMERA_SIZE_PX)
 
 
@@ -463,9 +466,14 @@ def test_words_the_bundled_detector_never_learned_are_refused_not_guessed() -> N
         else:
             with pytest.raises(ConfigError, match=rf"vocabulary has no {colour!r}.*knows: .*brown"):
                 make_bundled_detector("", task=task)
-    # A task whose objects it has no words for is refused before the episode, naming the word.
-    with pytest.raises(ConfigError, match=r"vocabulary has no 'box'.*knows: .*brown"):
-        make_bundled_detector("", task=make_task("move-box", {}))
+    # A humanoid task gets the humanoid's weights; a word neither folder has is refused, named.
+    from doremi_bt.vlm.bundled import HUMANOID_WEIGHTS
+
+    humanoid = make_bundled_detector("finetuned=0", task=make_task("move-box", {}))
+    assert "box" in vocabulary(HUMANOID_WEIGHTS) and "box" not in words
+    assert humanoid.detect(np.zeros((128, 128, 3), np.uint8), [Constraint("The robot is holding the box")])
+    with pytest.raises(ConfigError, match="no fine-tuned adapter for the task 'obstacle-avoidance'"):
+        make_bundled_detector("finetuned=1", task=make_task("obstacle-avoidance", {}))
     known = make_bundled_detector("", task=make_task("stack", {"order": "yellow,blue,red"}))
     # A question built on the fly is refused at the call, never answered about an unknown word.
     with pytest.raises(DetectorError, match=r"no 'magenta'"):

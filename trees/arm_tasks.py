@@ -61,6 +61,7 @@ def _number(name: str, value: Any, accepted: str) -> float:
 
 class _ArmTask(Task):
     skills = ARM_SKILLS
+    world_name = "arm"
     PAPER_TIME_SCALE = 1.0  # motion_time_scale of timing="paper", calibrated per task
 
     def __init__(

@@ -20,6 +20,7 @@ from doremi_bt.facts import Fact
 from doremi_bt.planner import Planner
 from doremi_bt.task import Task
 from robots import humanoid_predicates as predicates
+from robots.humanoid_config import CAMERA_SIZE_PX
 from robots.humanoid_oracle import HumanoidOracle
 from robots.humanoid_world import HumanoidWorld, HumanoidWorldConfig, ObjectSpec, PlaceSpec
 from skills.humanoid import DIRECTIONS, HUMANOID_SKILLS
@@ -74,6 +75,7 @@ def _polar(
 
 class _HumanoidTask(Task):
     skills = HUMANOID_SKILLS
+    world_name = "humanoid"
 
     def __init__(self, camera_size_px: int, policy: str) -> None:
         self.camera_size_px = camera_size_px
@@ -128,7 +130,7 @@ class ObstacleAvoidance(_HumanoidTask):
         density: float = 0.3,
         obstacle_slots: int = 1,
         course_length_m: float = 50.0,
-        camera_size_px: int = 64,
+        camera_size_px: int = CAMERA_SIZE_PX,
         policy: str = "roboschool",
     ) -> None:
         super().__init__(camera_size_px, policy)
@@ -191,7 +193,7 @@ class MoveBox(_HumanoidTask):
         self,
         drop_prob_per_s: float = 0.02,
         drop_at_s: float | str | None = None,
-        camera_size_px: int = 64,
+        camera_size_px: int = CAMERA_SIZE_PX,
         policy: str = "roboschool",
     ) -> None:
         super().__init__(camera_size_px, policy)
@@ -243,7 +245,7 @@ class PrepareFood(_HumanoidTask):
         drop_prob_per_s: float = 0.02,
         distractors: int = 2,
         drop_at_s: float | str | None = None,
-        camera_size_px: int = 64,
+        camera_size_px: int = CAMERA_SIZE_PX,
         policy: str = "roboschool",
         layout: str = "wide",
     ) -> None:

@@ -1,10 +1,11 @@
 """``--detector vlm``: the small BLIP-2 detectors trained here, one per world, bundled with the package.
 
 The arm's (``doremi_bt/vlm/weights``) and the humanoid's (``doremi_bt/vlm/weights_humanoid``):
-``vlm`` takes the one whose vocabulary has every word of the task's objects, so the same flag
-serves both worlds. The humanoid folder holds the detector before fine-tuning and, under
-``adapters/<task>``, a LoRA adapter per task (the paper's fine-tune); ``vlm`` merges the task's
-adapter (``finetuned=1``, the default), ``vlm:finetuned=0`` keeps the detector as it was before.
+``vlm`` takes the task's world's (``Task.world_name``), so the same flag serves both worlds. The
+humanoid folder holds the detector before fine-tuning and, under ``adapters/<task>``, a LoRA
+adapter per task (the paper's fine-tune) where it helped; ``vlm`` merges the task's adapter when
+it has one (the default), ``vlm:finetuned=0`` keeps the detector as it was before,
+and ``vlm:finetuned=1`` insists on the adapter (an error when the task has none).
 """
 
 from __future__ import annotations
@@ -41,17 +42,16 @@ def vocabulary(folder: Path) -> frozenset[str]:
 
 
 def folder_for(task: Any) -> Path:
-    """The bundled folder whose vocabulary has every word of the task's objects (the arm's first)."""
-    words = {w.lower() for name in getattr(task, "objects", ()) or () for w in str(name).split()}
-    for folder in (BUNDLED_WEIGHTS, HUMANOID_WEIGHTS):
-        if words <= vocabulary(folder):
-            return folder
-    return BUNDLED_WEIGHTS  # knows_the_task names the missing words
+    """The bundled folder of the task's world: the humanoid's for a humanoid task, else the arm's
+    (``knows_the_task`` then names any word of the task that folder's vocabulary lacks)."""
+    return HUMANOID_WEIGHTS if getattr(task, "world_name", "") == "humanoid" else BUNDLED_WEIGHTS
 
 
-def _split_finetuned(argument: str) -> tuple[bool, str]:
-    """``finetuned=0|1`` is this detector's own option; the rest are DetectorOptions."""
-    finetuned, rest = True, []
+def _split_finetuned(argument: str) -> tuple[bool | None, str]:
+    """``finetuned=0|1`` is this detector's own option (None: not given); the rest are
+    DetectorOptions."""
+    finetuned: bool | None = None
+    rest = []
     for part in filter(None, (p.strip() for p in argument.split(","))):
         key, _, value = part.partition("=")
         if key.strip() != "finetuned":
@@ -94,6 +94,12 @@ def make_bundled_detector(argument: str, *, task: Any = None, world: Any = None,
             "or use --detector blip2:DIR"
         )
     name = str(getattr(task, "name", ""))
-    if folder == HUMANOID_WEIGHTS and finetuned and (folder / ADAPTERS / name).is_dir():
+    has_adapter = folder == HUMANOID_WEIGHTS and (folder / ADAPTERS / name).is_dir()
+    if finetuned and not has_adapter:
+        raise ConfigError(
+            f"finetuned=1: the bundled weights have no fine-tuned adapter for the task {name!r}; "
+            "accepted: finetuned=0, or no finetuned option"
+        )
+    if finetuned is not False and has_adapter:
         return ThresholdedDetector(knows_the_task(_with_adapter(folder, options, name), task))
     return ThresholdedDetector(knows_the_task(load_detector(folder, options), task))

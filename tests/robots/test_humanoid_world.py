@@ -12,6 +12,7 @@ from doremi_bt.errors import ConfigError, DetectorError, UnknownNameError, World
 from doremi_bt.plan import Constraint
 from doremi_bt.skill_check import check_skill
 from robots import humanoid_predicates as predicates
+from robots.humanoid_config import CAMERA_SIZE_PX
 from robots.humanoid_oracle import HumanoidOracle
 from robots.humanoid_world import CONTROL_DT_S, HumanoidWorld, HumanoidWorldConfig, ObjectSpec, PlaceSpec
 from skills.humanoid import (
@@ -193,7 +194,7 @@ def test_an_obstacle_appears_ahead_and_the_oracle_and_camera_see_it():
         assert predicates.obstacle_in_front(w) == "obstacle 1"
         image = w.observe().rgb
         red = lambda im: int(((im[..., 0] > 150) & (im[..., 1] < 110)).sum())  # noqa: E731
-        assert image.shape == (64, 64, 3) and red(image) > red(before) + 50
+        assert image.shape == (CAMERA_SIZE_PX, CAMERA_SIZE_PX, 3) and red(image) > red(before) + 50
         stale = w.observe()
         w.step()
         with pytest.raises(WorldError, match="stale"):
