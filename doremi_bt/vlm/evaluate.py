@@ -85,16 +85,17 @@ def summarise(scenes: SceneSet, probabilities: Sequence[float], threshold: float
     groups: dict[str, list[int]] = {}
     assert scenes.jittered is not None and scenes.palettes is not None
     for i, question in enumerate(scenes.questions):
+        task, humanoid, _ = question.kind.partition(":")  # humanoid kinds are "task:what"
         groups.setdefault(f"kind={question.kind}", []).append(i)
-        if ":" in question.kind:  # humanoid kinds are "task:what"
-            groups.setdefault(f"task={question.kind.split(':')[0]}", []).append(i)
+        if humanoid:
+            groups.setdefault(f"task={task}", []).append(i)
         groups.setdefault(f"source={scenes.source_of(question.scene)}", []).append(i)
         moved = bool(scenes.jittered[question.scene])
         if moved:
             groups.setdefault("camera jitter", []).append(i)
         if question.hard:
             groups.setdefault("hard negatives", []).append(i)
-        if ":" in question.kind:  # the groups below are the arm's block colours ("orange" is a food)
+        if humanoid:  # the groups below are the arm's block colours ("orange" is a food)
             continue
         palette = str(scenes.palettes[question.scene])
         groups.setdefault(f"palette={palette}", []).append(i)

@@ -25,3 +25,27 @@ def warmup_cosine(optimizer: Any, steps: int) -> Any:
         return 0.5 * (1 + math.cos(math.pi * min(1.0, (step - warmup) / max(1, steps - warmup))))
 
     return torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
+
+
+def seeded_head(in_features: int, out_features: int, seed: int) -> Any:
+    """A linear head of small weights drawn from its own generator (``seed``), bias zero."""
+    import torch
+
+    head = torch.nn.Linear(in_features, out_features)
+    with torch.no_grad():
+        head.weight.copy_(
+            torch.randn(head.weight.shape, generator=torch.Generator().manual_seed(seed)) * 0.02
+        )
+        head.bias.zero_()
+    return head
+
+
+def take_step(loss: Any, optimizer: Any, schedule: Any, parameters: list[Any]) -> None:
+    """One optimiser step on ``loss``: gradients clipped to norm 1, then the schedule advances."""
+    import torch
+
+    optimizer.zero_grad()
+    loss.backward()
+    torch.nn.utils.clip_grad_norm_(parameters, 1.0)
+    optimizer.step()
+    schedule.step()

@@ -21,7 +21,7 @@ import numpy as np
 
 from doremi_bt.vlm.colour_words import alignment_loss, slot_colours
 from doremi_bt.vlm.dataset import COLORS, SceneSet
-from doremi_bt.vlm.optim import adamw, warmup_cosine
+from doremi_bt.vlm.optim import adamw, seeded_head, take_step, warmup_cosine
 from doremi_bt.vlm.pixels import pixels_from_uint8
 from doremi_bt.vlm.prompt import encode_questions, question_for
 from doremi_bt.vlm.train_config import TrainConfig
@@ -125,18 +125,9 @@ class QueryTargets:
 
 
 def query_support_head(model: Any, seed: int) -> Any:
-    import torch
-
     if model.config.num_query_tokens < len(COLORS):
         return None  # too few query tokens for one per block: no auxiliary loss
-    hidden = model.config.qformer_config.hidden_size
-    head = torch.nn.Linear(hidden, 3 + len(ROLES) + 3)
-    with torch.no_grad():
-        head.weight.copy_(
-            torch.randn(head.weight.shape, generator=torch.Generator().manual_seed(seed + 2)) * 0.02
-        )
-        head.bias.zero_()
-    return head
+    return seeded_head(model.config.qformer_config.hidden_size, 3 + len(ROLES) + 3, seed + 2)
 
 
 def _question_step(
@@ -166,11 +157,7 @@ def _question_step(
     loss = torch.nn.functional.binary_cross_entropy_with_logits(log_odds, bank.labels[rows])
     if query_head is not None and targets is not None:
         loss = loss + targets.loss(query_head, features, images)
-    optimizer.zero_grad()
-    loss.backward()  # type: ignore[no-untyped-call]
-    torch.nn.utils.clip_grad_norm_(parameters, 1.0)
-    optimizer.step()
-    schedule.step()
+    take_step(loss, optimizer, schedule, parameters)
     accuracy = ((log_odds.detach() > 0).float() == bank.labels[rows]).float().mean()
     return float(loss.detach()), float(accuracy)
 

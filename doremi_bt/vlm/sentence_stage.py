@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from doremi_bt.vlm.dataset import SceneSet
-from doremi_bt.vlm.optim import adamw, warmup_cosine
+from doremi_bt.vlm.optim import adamw, seeded_head, take_step, warmup_cosine
 from doremi_bt.vlm.pixels import pixels_from_uint8
 from doremi_bt.vlm.train_config import TrainConfig
 from doremi_bt.vlm.vision_stage import shifted
@@ -52,11 +52,7 @@ def train_vision_on_sentences(
 
     vision = model.vision_model
     sentences, targets = sentence_targets(scenes)
-    head = torch.nn.Linear(vision.config.hidden_size, len(sentences))
-    with torch.no_grad():
-        generator = torch.Generator().manual_seed(config.seed + 1)
-        head.weight.copy_(torch.randn(head.weight.shape, generator=generator) * 0.02)
-        head.bias.zero_()
+    head = seeded_head(vision.config.hidden_size, len(sentences), config.seed + 1)
     parameters = [*vision.parameters(), *head.parameters()]
     optimizer = adamw(parameters, config.vision_lr)
     schedule = warmup_cosine(optimizer, config.vision_steps)
@@ -72,11 +68,7 @@ def train_vision_on_sentences(
         wanted = torch.from_numpy(targets[batch].astype(np.float32))
         asked = wanted >= 0
         loss = torch.nn.functional.binary_cross_entropy_with_logits(logits[asked], wanted[asked])
-        optimizer.zero_grad()
-        loss.backward()  # type: ignore[no-untyped-call]
-        torch.nn.utils.clip_grad_norm_(parameters, 1.0)
-        optimizer.step()
-        schedule.step()
+        take_step(loss, optimizer, schedule, parameters)
         accuracy = ((logits.detach()[asked] > 0).float() == wanted[asked]).float().mean()
         running.append((float(loss.detach()), float(accuracy)))
         if (step + 1) % config.log_every == 0:

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from doremi_bt.vlm.dataset import COLORS, SUPPORT_CLASSES, SceneSet
-from doremi_bt.vlm.optim import adamw, warmup_cosine
+from doremi_bt.vlm.optim import adamw, seeded_head, take_step, warmup_cosine
 from doremi_bt.vlm.pixels import pixels_from_uint8
 from doremi_bt.vlm.train_config import TrainConfig
 
@@ -109,12 +109,7 @@ def train_vision(
     import torch
 
     vision = model.vision_model
-    hidden = vision.config.hidden_size
-    head = torch.nn.Linear(hidden, 2 + 3 + len(ROLES) + 3)
-    generator = torch.Generator().manual_seed(config.seed + 1)
-    with torch.no_grad():
-        head.weight.copy_(torch.randn(head.weight.shape, generator=generator) * 0.02)
-        head.bias.zero_()
+    head = seeded_head(vision.config.hidden_size, 2 + 3 + len(ROLES) + 3, config.seed + 1)
     parameters = [*vision.parameters(), *head.parameters()]
     optimizer = adamw(parameters, config.vision_lr)
     schedule = warmup_cosine(optimizer, config.vision_steps)
@@ -141,11 +136,7 @@ def train_vision(
             logits[..., 2:], role, below, slot_colour(colours, slot), slot_colour(colours, below)
         )
         loss = presence_loss + describe
-        optimizer.zero_grad()
-        loss.backward()  # type: ignore[no-untyped-call]
-        torch.nn.utils.clip_grad_norm_(parameters, 1.0)
-        optimizer.step()
-        schedule.step()
+        take_step(loss, optimizer, schedule, parameters)
         running.append((float(loss.detach()), float(accuracy)))
         if (step + 1) % config.log_every == 0:
             loss_mean, role_mean = np.nanmean(running, axis=0)
