@@ -127,3 +127,23 @@ def test_sentence_targets_hold_each_asked_label_and_nothing_else(humanoid_set: P
     for question in scenes.questions:
         assert targets[question.scene, sentences.index(question.text)] == int(question.label)
     assert int((targets >= 0).sum()) == len({(q.scene, q.text) for q in scenes.questions})
+
+
+def test_finetune_pairs_are_balanced_or_keep_the_sets_ratio(humanoid_set: Path) -> None:
+    from doremi_bt.vlm.dataset import SceneSet
+    from doremi_bt.vlm.finetune import FinetuneConfig, subset
+
+    scenes = SceneSet.load(str(humanoid_set))
+    task = "obstacle-avoidance"
+    mine = [q for q in scenes.questions if q.kind.startswith(task + ":")]
+    share = sum(q.label for q in mine) / len(mine)
+    pairs = len(mine) // 2
+    balanced = subset(scenes, pairs, np.random.default_rng(0), task)
+    as_set = subset(scenes, len(mine), np.random.default_rng(0), task, "as-set")
+    assert len(balanced.questions) == pairs
+    assert sum(q.label for q in balanced.questions) == min(pairs // 2, sum(q.label for q in mine))
+    assert sorted(q.text for q in as_set.questions) == sorted(q.text for q in mine)  # all of them
+    assert sum(q.label for q in as_set.questions) / len(as_set.questions) == share
+    assert {q.kind.split(":")[0] for q in balanced.questions} == {task}
+    with pytest.raises(ConfigError, match="accepted: balanced, as-set"):
+        FinetuneConfig("m", "a", "e", "o", draw="even")

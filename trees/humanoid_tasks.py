@@ -24,7 +24,7 @@ from robots.humanoid_config import CAMERA_SIZE_PX
 from robots.humanoid_oracle import HumanoidOracle
 from robots.humanoid_world import HumanoidWorld, HumanoidWorldConfig, ObjectSpec, PlaceSpec
 from skills.humanoid import DIRECTIONS, HUMANOID_SKILLS
-from trees.humanoid_planner import HumanoidPlanner
+from trees.humanoid_planner import NO_OBSTACLE, HumanoidPlanner
 
 FOODS: dict[str, tuple[float, float, float, float]] = {
     "apple": (0.85, 0.1, 0.1, 1.0),
@@ -121,6 +121,7 @@ class ObstacleAvoidance(_HumanoidTask):
     """Reach the finish line; an obstacle appears ahead with probability ``density`` per slot."""
 
     name = "obstacle-avoidance"
+    urgent_constraints = (NO_OBSTACLE,)
     time_limit_s = 60.0
     places = ("finish line",)
     settle_s = 0.0  # crossing the line is an event: the robot cannot stand still on it

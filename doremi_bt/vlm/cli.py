@@ -104,6 +104,11 @@ def add_commands(subparsers: Any) -> None:
     )
     finetune.add_argument("--out", default="out/vlm/finetuned")
     finetune.add_argument("--pairs", type=int, default=128)
+    finetune.add_argument(
+        "--draw",
+        default="balanced",
+        help="the pairs' answers: balanced (half yes, half no) or as-set (the adapt set's ratio)",
+    )
     finetune.add_argument("--steps", type=int, default=150)
     finetune.add_argument("--rank", type=int, default=8)
     finetune.add_argument("--lr", type=float, default=2e-3)
@@ -221,6 +226,7 @@ def _finetune(args: argparse.Namespace) -> int:
         seed=args.seed,
         threads=args.threads,
         task=args.task,
+        draw=args.draw,
     )
     result = finetune(config)
     print("before fine-tuning:")

@@ -19,6 +19,7 @@ from doremi_bt.errors import ConfigError
 from doremi_bt.vlm.dataset import SceneSet
 from doremi_bt.vlm.evaluate import Evaluation, evaluate_model
 
+PAIR_DRAWS = ("balanced", "as-set")
 LORA_TARGETS = r".*(qformer\..*\.(query|value)|language_model\..*\.(q_proj|v_proj))$"
 
 
@@ -37,8 +38,11 @@ class FinetuneConfig:
     seed: int = 0
     threads: int = 1
     task: str | None = None  # adapt and judge on this task's questions only (kinds "task:...")
+    draw: str = "balanced"  # the pairs' answers: half yes, half no, or "as-set" (the set's own ratio)
 
     def __post_init__(self) -> None:
+        if self.draw not in PAIR_DRAWS:
+            raise ConfigError(f"draw={self.draw!r}; accepted: {', '.join(PAIR_DRAWS)}")
         if self.pairs < 2:
             raise ConfigError(f"pairs={self.pairs!r}; accepted: an integer >= 2")
         if self.rank < 1 or self.steps < 1:
@@ -59,16 +63,24 @@ def of_task(question_kind: str, task: str | None) -> bool:
 
 
 def subset(
-    scenes: SceneSet, pairs: int | None, rng: np.random.Generator, task: str | None = None
+    scenes: SceneSet,
+    pairs: int | None,
+    rng: np.random.Generator,
+    task: str | None = None,
+    draw: str = "balanced",
 ) -> SceneSet:
-    """``pairs`` questions of ``task`` (half yes, half no where possible; None: all of them) and
-    only the scenes they ask about."""
+    """``pairs`` questions of ``task`` (None: all of them) and only the scenes they ask about.
+    ``draw="balanced"`` takes half yes, half no where possible; ``"as-set"`` a uniform draw, so the
+    answers keep the set's ratio (a balanced draw teaches a 50/50 prior, which a task whose
+    constraints mostly hold, as the obstacle course's, then pays for in false Nos)."""
     mine = [i for i, q in enumerate(scenes.questions) if of_task(q.kind, task)]
     if not mine:
         kinds = sorted({q.kind.split(":")[0] for q in scenes.questions})
         raise ConfigError(f"the scene set has no questions of task {task!r}; its tasks: {kinds}")
     if pairs is None:
         return _keep(scenes, mine)
+    if draw == "as-set":
+        return _keep(scenes, rng.permutation(mine)[:pairs].tolist())
     yes = [i for i in mine if scenes.questions[i].label]
     no = [i for i in mine if not scenes.questions[i].label]
     take = rng.permutation(yes)[: pairs // 2].tolist() + rng.permutation(no)[: pairs - pairs // 2].tolist()
@@ -121,7 +133,7 @@ def finetune(config: FinetuneConfig, echo: Any = print) -> FinetuneResult:
     tokenizer = AutoTokenizer.from_pretrained(folder, local_files_only=True)
     processor = AutoImageProcessor.from_pretrained(folder, local_files_only=True)
     rng = np.random.default_rng([config.seed, 7])
-    adapt = subset(SceneSet.load_many(config.adapt_set), config.pairs, rng, config.task)
+    adapt = subset(SceneSet.load_many(config.adapt_set), config.pairs, rng, config.task, config.draw)
     evaluation_set = subset(SceneSet.load(config.eval_set), None, rng, config.task)
     before = evaluate_model(model, tokenizer, processor, evaluation_set)
     echo(f"before: {before.summary()}")
