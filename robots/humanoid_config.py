@@ -42,6 +42,19 @@ PLACE_KINDS = ("table", "zone", "line")
 DISTURBANCE_KINDS = ("drop", "pick_failure", "obstacle", "collision", "fall")
 
 PLACE_RGBA = {"table": (0.55, 0.45, 0.35, 1.0), "zone": (0.6, 0.6, 0.65, 1.0), "line": (0.9, 0.9, 0.9, 1.0)}
+# The tasks' named receptacles each look their own, so that "on the sofa" and "on the gray table"
+# differ in the image (one brown for all capped a detector's "on the table" at 85%: the box is
+# brown too); unnamed places keep their kind's colour. Colours stay clear of the box, the foods
+# and the ground.
+PLACE_LOOKS: dict[str, tuple[float, float, float, float]] = {
+    "gray table": (0.62, 0.62, 0.64, 1.0),
+    "sofa": (0.25, 0.3, 0.6, 1.0),
+    "dining table": (0.4, 0.26, 0.16, 1.0),
+    "counter": (0.8, 0.78, 0.7, 1.0),
+    "fridge": (0.55, 0.7, 0.85, 1.0),
+    "shelf": (0.45, 0.3, 0.5, 1.0),
+    "cabinet": (0.2, 0.2, 0.22, 1.0),
+}
 OBSTACLE_RGBA = (0.85, 0.25, 0.1, 1.0)
 GROUND_RGBA = (0.45, 0.5, 0.45, 1.0)
 PLACE_SPACING_M = 0.22  # [m] put-down spots on a receptacle, centre first

@@ -29,6 +29,7 @@ from robots.humanoid_config import (
     OBSTACLE_HALF_M,
     OBSTACLE_RGBA,
     PHYSICS_SUBSTEPS,
+    PLACE_LOOKS,
     PLACE_RGBA,
     SOLVER_ITERATIONS,
     TABLE_HALF_M,
@@ -144,7 +145,10 @@ def make_place(cid: int, robot: int, place: PlaceSpec) -> int:
         half = (0.05, 30.0, 0.005)
         centre = (x, y, 0.005)
     vis = p.createVisualShape(
-        p.GEOM_BOX, halfExtents=half, rgbaColor=PLACE_RGBA[place.kind], physicsClientId=cid
+        p.GEOM_BOX,
+        halfExtents=half,
+        rgbaColor=PLACE_LOOKS.get(place.name, PLACE_RGBA[place.kind]),
+        physicsClientId=cid,
     )
     col = (
         p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=cid)

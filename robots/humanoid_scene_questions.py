@@ -19,13 +19,14 @@ import numpy as np
 
 from doremi_bt.facts import parse_fact
 from doremi_bt.vlm.dataset import CAMERA_JITTER_DEG, CAMERA_JITTER_M, Question
+from robots.humanoid_config import OBSTACLE_SIDE_SENTENCES
 from robots.humanoid_oracle import evaluate
 from robots.humanoid_predicates import FRONT_HALF_WIDTH_M, FRONT_RANGE_M
-from robots.humanoid_views import CAMERA_OF_WHAT, CAMERAS, camera_view_now, question_what  # noqa: F401
+from robots.humanoid_views import CAMERA_OF_WHAT, CAMERAS, camera_view_now, facing_yaw, question_what  # noqa: F401
 from robots.humanoid_world import OBSTACLE_HALF_M, TABLE_HALF_M, HumanoidWorld
 from robots.pybullet_world import CameraView
 from trees.humanoid_planner import NO_OBSTACLE, NOT_ON_SIDE, STANDING
-from trees.humanoid_tasks import FOODS
+from trees.humanoid_tasks import FOODS, STANDS
 
 COURSE, MOVE_BOX, PREPARE_FOOD = "obstacle-avoidance", "move-box", "prepare-food"
 KINDS: tuple[str, ...] = (
@@ -42,6 +43,12 @@ KINDS: tuple[str, ...] = (
 CAMERA_OF_KIND: dict[str, str] = {kind: CAMERA_OF_WHAT[kind.split(":")[1]] for kind in KINDS}
 BOX_DESTINATION = "gray table"
 FOOD_DESTINATION = "dining table"
+# Every receptacle of the task's world: Inner Monologue's scene description states where each
+# object is (``HumanoidWorld.describable_constraints``), beyond the planner's destination.
+RECEPTACLES: dict[str, tuple[str, ...]] = {
+    MOVE_BOX: (BOX_DESTINATION, "sofa"),
+    PREPARE_FOOD: (FOOD_DESTINATION, *STANDS),
+}
 
 
 def sentences_of(task: str, objects: Sequence[str]) -> list[tuple[str, str]]:
@@ -54,6 +61,22 @@ def sentences_of(task: str, objects: Sequence[str]) -> list[tuple[str, str]]:
         out.append((f"{task}:holding", f"The robot is holding the {obj}"))
         out.append((f"{task}:on_table", f"The {obj} is on the {destination}"))
     return out
+
+
+def described_sentences(task: str, objects: Sequence[str]) -> list[tuple[str, str]]:
+    """(kind, sentence) a scene description states for ``task`` beyond :func:`sentences_of`: each
+    object on each other receptacle ("The box is on the sofa") and the obstacle's side, so that
+    a detector trained on the sets can describe the scene to Inner Monologue."""
+    if task == COURSE:  # the description states sides as they are, the planner as they must not be
+        return [(f"{COURSE}:obstacle_side", s) for s in OBSTACLE_SIDE_SENTENCES]
+    others = RECEPTACLES[task][1:]
+    return [(f"{task}:on_table", f"The {obj} is on the {place}") for obj in objects for place in others]
+
+
+def set_sentences(task: str, objects: Sequence[str]) -> list[tuple[str, str]]:
+    """Every (kind, sentence) a scene set asks about ``objects``: the planner's, then the
+    description's."""
+    return sentences_of(task, objects) + described_sentences(task, objects)
 
 
 def kind_of(task: str, sentence: str) -> str | None:
@@ -79,11 +102,17 @@ def oracle_label(world: HumanoidWorld, sentence: str) -> bool:
 
 
 def camera_view(
-    world: HumanoidWorld, camera: str, size_px: int, jitter: np.ndarray | None = None
+    world: HumanoidWorld,
+    camera: str,
+    size_px: int,
+    jitter: np.ndarray | None = None,
+    yaw_rad: float | None = None,
 ) -> CameraView:
-    """The ``head`` or ``chase`` view of the robot now; ``jitter`` (dx, dy, dz [m], dyaw, dpitch
-    [deg]) moves it a little, as a camera that is not mounted exactly."""
-    view = camera_view_now(world.torso_position(), world.yaw_rad(), camera, size_px)
+    """The ``head`` or ``chase`` view of the robot now, following ``yaw_rad`` (None: the heading;
+    ``humanoid_views.facing_yaw``); ``jitter`` (dx, dy, dz [m], dyaw, dpitch [deg]) moves it a
+    little, as a camera that is not mounted exactly."""
+    yaw = world.yaw_rad() if yaw_rad is None else yaw_rad
+    view = camera_view_now(world.torso_position(), yaw, camera, size_px)
     if jitter is None:
         return view
     return _moved(view, jitter)

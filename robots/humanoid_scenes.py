@@ -40,10 +40,11 @@ from robots.humanoid_scene_questions import (
     PREPARE_FOOD,
     camera_view,
     draw_jitter,
+    facing_yaw,
     hidden_objects,
     kind_of,
     label_questions,
-    sentences_of,
+    set_sentences,
 )
 from robots.humanoid_world import (
     OBSTACLE_HALF_M,
@@ -256,7 +257,8 @@ class RandomHumanoidScenes:
         return ["box"]
 
     def _prepare_food(self, rng: np.random.Generator) -> list[str]:
-        table = FOOD_DESTINATION if rng.random() < 0.8 else str(rng.choice(STANDS))
+        # The dining table most, the stands often enough that "on the fridge" has its Yes images.
+        table = FOOD_DESTINATION if rng.random() < 0.6 else str(rng.choice(STANDS))
         self._face_table(table, rng)
         foods = _distinct_foods(int(rng.integers(2, 5)), rng)
         centre = self.world.position_of(table)[:2]
@@ -279,7 +281,7 @@ class RandomHumanoidScenes:
         objects = {COURSE: self._course, MOVE_BOX: self._move_box, PREPARE_FOOD: self._prepare_food}[family](
             streams.layouts
         )
-        candidates = sentences_of(family, objects)
+        candidates = set_sentences(family, objects)
         camera = CAMERA_OF_KIND[candidates[0][0]]
         if camera == "chase":  # every walk also keeps "The robot is standing" (trees.humanoid_planner)
             if streams.layouts.random() < FALLEN_SHARE:
@@ -351,19 +353,24 @@ class HumanoidEpisodeFrames:
                 return
             world: HumanoidWorld = observation.world
             kinds = [(kind_of(task, text), text.rstrip(".")) for text in asked]
-            for camera in ("head", "chase"):
-                mine = [(k, t) for k, t in kinds if k is not None and CAMERA_OF_KIND[k] == camera]
-                if not mine or len(frames) >= min(count, episode_start + EPISODE_FRAMES_MAX):
+            objects = [o for o in world.object_names() if task == MOVE_BOX or o in FOODS]
+            # One image per view the loop shows: the head, the chase camera on the heading, and
+            # the chase camera facing each place an asked "on" sentence names (humanoid_views).
+            asked_views = [(_view_of(world, k, t), (k, t)) for k, t in kinds if k is not None]
+            candidate_views = [(_view_of(world, *c), c) for c in set_sentences(task, objects)]
+            for view_key in dict.fromkeys(key for key, _ in asked_views):
+                camera, yaw = view_key
+                mine = [pair for key, pair in asked_views if key == view_key]
+                if len(frames) >= min(count, episode_start + EPISODE_FRAMES_MAX):
                     continue
-                objects = [o for o in world.object_names() if task == MOVE_BOX or o in FOODS]
-                candidates = [c for c in sentences_of(task, objects) if CAMERA_OF_KIND[c[0]] == camera]
+                candidates = [pair for key, pair in candidate_views if key == view_key]
                 index = first_index + len(frames)
                 jitter = (
                     draw_jitter(streams.jitter)
                     if streams.jitter.random() < self.config.camera_jitter
                     else None
                 )
-                view = camera_view(world, camera, size, jitter)
+                view = camera_view(world, camera, size, jitter, yaw)
                 hidden = hidden_objects(world, view) if camera == "chase" else frozenset()
                 per_scene = self.config.questions_per_scene
                 questions = label_questions(
@@ -386,6 +393,12 @@ class HumanoidEpisodeFrames:
                 episode.world.close()
             self.episodes += 1
         return frames
+
+
+def _view_of(world: HumanoidWorld, kind: str, sentence: str) -> tuple[str, float]:
+    """(camera, yaw) of the image the loop shows for a sentence of ``kind``."""
+    camera = CAMERA_OF_KIND[kind]
+    return camera, facing_yaw(world, sentence) if camera == "chase" else world.yaw_rad()
 
 
 def generate_humanoid_scenes(config: DatasetConfig) -> SceneSet:

@@ -4,7 +4,10 @@
   front" and "The obstacle is not on the left / right";
 - ``chase``: a third-person view from behind the robot's left shoulder, looking down past the
   chest (the head camera cannot see the hands), for "The robot is holding the X", "The X is on
-  the Y" and "The robot is standing".
+  the Y" and "The robot is standing". For "The X is on the Y" it is turned to face the place Y
+  (:func:`facing_yaw`), as a robot turns its head to check: a put-down ends with the robot
+  running on past the table, which is then beside the camera, out of the view of one that
+  follows the heading (measured: 107-128° off the heading at each of 8 put-downs' final checks).
 
 :func:`question_what` is the one classification of a sentence: the scene sets build their
 question kinds ``"<task>:<what>"`` from it (``robots.humanoid_scene_questions``) and the
@@ -74,6 +77,17 @@ def camera_of_sentence(sentence: str) -> str:
     return CAMERA_OF_WHAT.get(question_what(parse_fact(sentence)) or "", "chase")
 
 
+def facing_yaw(world: Any, sentence: str) -> float:
+    """The yaw the chase camera follows for ``sentence``: towards the place an "X is on the Y"
+    sentence names (where the world has that place), the robot's heading otherwise."""
+    fact = parse_fact(sentence)
+    if fact is not None and question_what(fact) == "on_table" and fact.args[1] in world.place_names():
+        x, y, _ = world.torso_position()
+        px, py, _ = world.position_of(fact.args[1])
+        return math.atan2(py - y, px - x)
+    return float(world.yaw_rad())
+
+
 def camera_view_now(torso_m: np.ndarray, yaw_rad: float, camera: str, size_px: int) -> CameraView:
     """The ``head`` or ``chase`` view of a robot whose torso is at ``torso_m`` facing ``yaw_rad``."""
     if camera == "head":
@@ -101,19 +115,20 @@ class HumanoidCameras:
     def _forget_views(self) -> None:
         self._views = {}
 
-    def camera_image(self, camera: str) -> np.ndarray:
+    def camera_image(self, camera: str, facing: str | None = None) -> np.ndarray:
         """The ``head`` or ``chase`` image now, (H, W, 3) uint8, TinyRenderer; read-only (copy it
-        to draw on it), shared by every asker of this state."""
+        to draw on it), shared by every asker of this state. ``facing``: a sentence whose
+        :func:`facing_yaw` the chase camera follows (None: the heading)."""
         world = cast(Any, self)  # a HumanoidWorld: this class only lends it its cameras
         world._require_reset()
-        if camera not in self._views:
-            view = camera_view_now(
-                world.torso_position(), world.yaw_rad(), camera, world.config.camera_size_px
-            )
+        yaw = facing_yaw(world, facing) if facing is not None and camera == "chase" else world.yaw_rad()
+        key = camera if yaw == world.yaw_rad() else f"{camera}@{yaw:.6f}"
+        if key not in self._views:
+            view = camera_view_now(world.torso_position(), yaw, camera, world.config.camera_size_px)
             image = world._render_view_rgb(view)
             image.setflags(write=False)
-            self._views[camera] = image
-        return self._views[camera]
+            self._views[key] = image
+        return self._views[key]
 
     def render_rgb(self) -> np.ndarray:
         """First-person head camera (see :meth:`camera_image`)."""
@@ -140,5 +155,5 @@ class HumanoidObservation(CameraObservation):
                 f"t={self.world.time_s:.3f} s); read images before stepping the world, "
                 "or call observe() again"
             )
-        image: np.ndarray = self.world.camera_image(camera)
+        image: np.ndarray = self.world.camera_image(camera, facing=constraint_text)
         return image

@@ -51,13 +51,43 @@ def test_each_image_is_balanced(small_set: SceneSet) -> None:
 
 def test_questions_use_the_planners_sentences(small_set: SceneSet) -> None:
     course = {NO_OBSTACLE, *NOT_ON_SIDE}
+    course_sides = {s.replace(" not", "") for s in NOT_ON_SIDE}
     for q in small_set.questions:
         if q.kind.startswith("obstacle-avoidance"):
-            assert q.text in course
+            assert q.text in course or q.text.replace(" not", "") in course_sides
         elif q.kind == "move-box:on_table":
-            assert q.text == "The box is on the gray table"
+            assert q.text in ("The box is on the gray table", "The box is on the sofa")
         elif q.kind.endswith(":holding"):
             assert q.text.startswith("The robot is holding the ")
+
+
+@pytest.mark.parametrize("task", ["move-box", "prepare-food", "obstacle-avoidance"])
+def test_the_sets_ask_every_sentence_a_scene_description_states(task: str) -> None:
+    """Inner Monologue describes the scene with ``describable_constraints``: a detector trained on
+    the sets must know each of those sentences, in any layout of the task."""
+    from doremi_bt.runner import make_task
+    from robots.humanoid_scene_questions import kind_of, set_sentences
+
+    for seed in (0, 7):
+        world = make_task(task, {}).make_world(np.random.default_rng(seed))
+        try:
+            world.reset(np.random.default_rng(seed))
+            objects = [o for o in world.object_names()]
+            asked = {text for _, text in set_sentences(task, objects)} | {STANDING}
+            for constraint in world.describable_constraints():
+                assert constraint.text in asked, (task, constraint.text)
+                assert kind_of(task, constraint.text) is not None
+        finally:
+            world.close()
+
+
+def test_named_receptacles_look_their_own() -> None:
+    from robots.humanoid_config import PLACE_LOOKS
+    from robots.humanoid_scene_questions import RECEPTACLES
+
+    named = [place for places in RECEPTACLES.values() for place in places]
+    assert set(named) <= set(PLACE_LOOKS)
+    assert len({PLACE_LOOKS[place] for place in named}) == len(named)
 
 
 def test_labels_agree_with_the_simulator_state() -> None:
@@ -74,6 +104,9 @@ def test_labels_agree_with_the_simulator_state() -> None:
                 elif q.text in NOT_ON_SIDE:
                     side = q.text.rsplit(" ", 1)[1]
                     assert q.label == (predicates.obstacle_side(world) != side)
+                elif q.text.startswith("The obstacle is on the "):
+                    side = q.text.rsplit(" ", 1)[1]
+                    assert q.label == (predicates.obstacle_side(world) == side)
                 elif q.text.startswith("The robot is holding the "):
                     assert q.label == (world.held_object() == q.text.rsplit(" ", 1)[1])
                 elif q.text == STANDING:

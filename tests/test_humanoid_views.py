@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterator
 
 import numpy as np
@@ -18,7 +19,13 @@ from robots.humanoid_scene_questions import (
     kind_of,
     sentences_of,
 )
-from robots.humanoid_views import CAMERA_OF_WHAT, camera_of_sentence, question_what
+from robots.humanoid_views import (
+    CAMERA_OF_WHAT,
+    camera_of_sentence,
+    camera_view_now,
+    facing_yaw,
+    question_what,
+)
 from robots.humanoid_world import (
     HumanoidObservation,
     HumanoidWorld,
@@ -79,7 +86,16 @@ def test_image_for_returns_the_head_image_or_the_chase_image(world: HumanoidWorl
     chase = observation.image_for("The robot is holding the box")
     assert chase.shape == head.shape == (32, 32, 3) and chase.dtype == np.uint8
     assert not np.array_equal(chase, head)
-    assert observation.image_for("The box is on the gray table") is chase
+    assert observation.image_for("The robot is standing") is chase
+    # "on the Y" turns the chase camera to face Y (a put-down ends with the robot past the table)
+    on_table = observation.image_for("The box is on the gray table")
+    assert on_table is observation.image_for("the box is on the gray table.")  # rendered once
+    x, y, _ = world.torso_position()
+    tx, ty, _ = world.position_of("gray table")
+    view = camera_view_now(world.torso_position(), math.atan2(ty - y, tx - x), "chase", 32)
+    assert np.array_equal(on_table, world._render_view_rgb(view))
+    assert facing_yaw(world, "The box is on the sofa") != facing_yaw(world, "The box is on the gray table")
+    assert facing_yaw(world, "The robot is holding the box") == world.yaw_rad()
 
 
 def test_each_camera_renders_once_per_physics_state(

@@ -492,8 +492,9 @@ def test_words_the_bundled_detector_never_learned_are_refused_not_guessed() -> N
     humanoid = make_bundled_detector("finetuned=0", task=make_task("move-box", {}))
     assert "box" in vocabulary(HUMANOID_WEIGHTS) and "box" not in words
     assert humanoid.detect(np.zeros((128, 128, 3), np.uint8), [Constraint("The robot is holding the box")])
-    with pytest.raises(ConfigError, match="no fine-tuned adapter for the task 'obstacle-avoidance'"):
-        make_bundled_detector("finetuned=1", task=make_task("obstacle-avoidance", {}))
+    with pytest.raises(ConfigError, match="no fine-tuned adapter for the task 'prepare-food'"):
+        make_bundled_detector("finetuned=1", task=make_task("prepare-food", {}))
+    make_bundled_detector("finetuned=1", task=make_task("obstacle-avoidance", {}))  # its adapter is bundled
     known = make_bundled_detector("", task=make_task("stack", {"order": "yellow,blue,red"}))
     # A question built on the fly is refused at the call, never answered about an unknown word.
     with pytest.raises(DetectorError, match=r"no 'magenta'"):
