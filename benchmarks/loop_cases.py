@@ -29,11 +29,12 @@ def _episode(job: tuple[str, str, str, Mapping[str, Any], int]) -> tuple[str, st
     return case, detector, record.success, record.failure_reason
 
 
-def loop_table(cases: Cases, learned: Sequence[str], seeds: int, workers: int) -> str:
-    """Run every case with each learned detector and the oracle over seeds 0..seeds-1; the table
-    and each learned detector's failure reasons, as text."""
+def loop_table(cases: Cases, learned: Sequence[str], seeds: int, workers: int, first_seed: int = 0) -> str:
+    """Run every case with each learned detector and the oracle over ``seeds`` seeds from
+    ``first_seed``; the table and each learned detector's failure reasons, as text."""
     detectors = (*learned, "oracle")
-    jobs = [(c, d, t, o, s) for c, (t, o) in cases.items() for d in detectors for s in range(seeds)]
+    chosen = range(first_seed, first_seed + seeds)
+    jobs = [(c, d, t, o, s) for c, (t, o) in cases.items() for d in detectors for s in chosen]
     start = time.perf_counter()
     with ProcessPoolExecutor(workers) as pool:
         results = list(pool.map(_episode, jobs))
@@ -41,7 +42,7 @@ def loop_table(cases: Cases, learned: Sequence[str], seeds: int, workers: int) -
     reasons = Counter((d, c, r) for c, d, ok, r in results if not ok and d != "oracle")
     took = time.perf_counter() - start
     lines = [
-        f"DoReMi, seeds 0..{seeds - 1}; {len(results)} episodes in {took:.0f} s",
+        f"DoReMi, seeds {chosen[0]}..{chosen[-1]}; {len(results)} episodes in {took:.0f} s",
         "| case | " + " | ".join(detectors) + f" | gap to the oracle [points] | within {TARGET_POINTS} |",
         "|---|" + "---|" * (len(detectors) + 2),
     ]
@@ -67,15 +68,16 @@ def loop_main(cases: Cases, description: str, default_detectors: str) -> None:
         help=f"learned detector specs separated by ';' (a spec may hold commas; default {default_detectors})",
     )
     parser.add_argument("--seeds", type=int, default=10)
+    parser.add_argument("--first-seed", type=int, default=0, help="the seeds run are first-seed onwards")
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args()
-    if args.seeds < 1 or args.workers < 1:
-        parser.error("--seeds and --workers take integers >= 1")
+    if args.seeds < 1 or args.workers < 1 or args.first_seed < 0:
+        parser.error("--seeds and --workers take integers >= 1, --first-seed an integer >= 0")
     detectors = [d.strip() for d in args.detector.split(";") if d.strip()]
     if not detectors:
         parser.error("--detector names no detector")
     try:
-        print(loop_table(cases, detectors, args.seeds, args.workers))
+        print(loop_table(cases, detectors, args.seeds, args.workers, args.first_seed))
     except DoremiError as error:
         print(f"{parser.prog}: error: {error}", file=sys.stderr)
         sys.exit(2)
