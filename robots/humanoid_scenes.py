@@ -260,7 +260,7 @@ class RandomHumanoidScenes:
         # The dining table most, the stands often enough that "on the fridge" has its Yes images.
         table = FOOD_DESTINATION if rng.random() < 0.6 else str(rng.choice(STANDS))
         self._face_table(table, rng)
-        foods = _distinct_foods(int(rng.integers(2, 5)), rng)
+        foods = [str(f) for f in rng.permutation(list(FOODS))[: int(rng.integers(2, 5))]]
         centre = self.world.position_of(table)[:2]
         held = foods[0] if rng.random() < 0.5 else None
         if held is not None and rng.random() < 0.4:
@@ -295,23 +295,6 @@ class RandomHumanoidScenes:
         )
         image = self.world._render_view_rgb(view)
         return HumanoidFrame(image, questions, jitter is not None, "scene")
-
-
-# Foods drawn in nearly the same colour: a layout shows at most one of each pair, so a question
-# about one is answerable from the image (episodes keep the tasks' own, unrestricted choice).
-CONFUSABLE_FOODS = (
-    frozenset({"apple", "tomato"}),
-    frozenset({"orange", "carrot"}),
-    frozenset({"banana", "cheese"}),
-)
-
-
-def _distinct_foods(count: int, rng: np.random.Generator) -> list[str]:
-    chosen: list[str] = []
-    for food in (str(f) for f in rng.permutation(list(FOODS))):
-        if not any(frozenset({food, other}) in CONFUSABLE_FOODS for other in chosen):
-            chosen.append(food)
-    return chosen[:count]
 
 
 class HumanoidEpisodeFrames:

@@ -494,7 +494,13 @@ def test_words_the_bundled_detector_never_learned_are_refused_not_guessed() -> N
     assert humanoid.detect(np.zeros((128, 128, 3), np.uint8), [Constraint("The robot is holding the box")])
     with pytest.raises(ConfigError, match="no fine-tuned adapter for the task 'prepare-food'"):
         make_bundled_detector("finetuned=1", task=make_task("prepare-food", {}))
-    make_bundled_detector("finetuned=1", task=make_task("obstacle-avoidance", {}))  # its adapter is bundled
+    adapters = HUMANOID_WEIGHTS / "adapters"
+    for task_name in ("obstacle-avoidance", "move-box"):  # finetuned=1 works exactly where one is bundled
+        if (adapters / task_name).is_dir():
+            make_bundled_detector("finetuned=1", task=make_task(task_name, {}))
+        else:
+            with pytest.raises(ConfigError, match=f"no fine-tuned adapter for the task '{task_name}'"):
+                make_bundled_detector("finetuned=1", task=make_task(task_name, {}))
     known = make_bundled_detector("", task=make_task("stack", {"order": "yellow,blue,red"}))
     # A question built on the fly is refused at the call, never answered about an unknown word.
     with pytest.raises(DetectorError, match=r"no 'magenta'"):

@@ -26,15 +26,19 @@ from robots.humanoid_world import HumanoidWorld, HumanoidWorldConfig, ObjectSpec
 from skills.humanoid import DIRECTIONS, HUMANOID_SKILLS
 from trees.humanoid_planner import NO_OBSTACLE, HumanoidPlanner
 
+# Each food its own colour, clear of the others, of the white robot and of the places
+# (robots.humanoid_config.PLACE_LOOKS): a camera must tell them apart. Drawn as they are (a white
+# milk, a red tomato beside a red apple), a learned detector read "holding the milk" at 0.2-0.7
+# and confused the pairs.
 FOODS: dict[str, tuple[float, float, float, float]] = {
     "apple": (0.85, 0.1, 0.1, 1.0),
     "banana": (0.95, 0.85, 0.2, 1.0),
     "orange": (1.0, 0.55, 0.0, 1.0),
     "bread": (0.75, 0.55, 0.3, 1.0),
-    "milk": (0.95, 0.95, 0.95, 1.0),
-    "cheese": (1.0, 0.8, 0.3, 1.0),
-    "carrot": (0.95, 0.45, 0.1, 1.0),
-    "tomato": (0.8, 0.15, 0.15, 1.0),
+    "milk": (0.15, 0.4, 0.95, 1.0),  # a blue carton
+    "cheese": (0.95, 0.45, 0.7, 1.0),  # in pink wax
+    "carrot": (0.6, 0.1, 0.8, 1.0),  # a purple carrot
+    "tomato": (0.25, 0.75, 0.2, 1.0),  # a green tomato
 }
 STANDS = ("counter", "fridge", "shelf", "cabinet")
 WALK_DISTANCES = ("1 m", "2 m", "3 m", "5 m")  # what "Go forward {distance}" is offered with
