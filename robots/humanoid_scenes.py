@@ -299,7 +299,8 @@ class RandomHumanoidScenes:
 
 class HumanoidEpisodeFrames:
     """Runs DoReMi episodes of the humanoid tasks and keeps frames of their detector queries,
-    one image per camera the kept query's questions need."""
+    one image per view the kept query's questions need (a camera, and for the chase camera the
+    heading or the place an "on" sentence names)."""
 
     def __init__(self, config: DatasetConfig) -> None:
         self.config = config
