@@ -19,13 +19,16 @@ from doremi_bt.vlm.bundled import HUMANOID_WEIGHTS
 from doremi_bt.vlm.evaluate import Confusion
 
 
-def is_description(task: str, sentence: str) -> bool:
-    from robots.humanoid_scene_questions import RECEPTACLES, described_sentences
+def description_only() -> dict[str, set[str]]:
+    """Per task, the sentences only its scene description states, about every object."""
+    from robots.humanoid_scene_questions import COURSE, MOVE_BOX, PREPARE_FOOD, described_sentences
+    from trees.humanoid_tasks import FOODS
 
-    if task not in RECEPTACLES:
-        return any(text == sentence for _, text in described_sentences(task, []))
-    obj = sentence.removeprefix("The ").split(" is on the ")[0]
-    return any(text == sentence for _, text in described_sentences(task, [obj]))
+    objects = ("box", *FOODS)
+    return {
+        task: {text for _, text in described_sentences(task, objects)}
+        for task in (COURSE, MOVE_BOX, PREPARE_FOOD)
+    }
 
 
 def main() -> int:
@@ -59,10 +62,11 @@ def main() -> int:
     tokenizer = AutoTokenizer.from_pretrained(folder, local_files_only=True)
     processor = AutoImageProcessor.from_pretrained(folder, local_files_only=True)
     probabilities = model_probabilities(model, tokenizer, processor, scenes)
+    described = description_only()
     rows: dict[tuple[str, str], tuple[list[bool], list[bool]]] = defaultdict(lambda: ([], []))
     for question, p in zip(scenes.questions, probabilities, strict=True):
         task = question.kind.partition(":")[0]
-        part = "description only" if is_description(task, question.text) else "planner's constraints"
+        part = "description only" if question.text in described[task] else "planner's constraints"
         labels, predicted = rows[(task, part)]
         labels.append(question.label)
         predicted.append(p >= 0.5)

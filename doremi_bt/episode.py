@@ -26,6 +26,7 @@ from doremi_bt.context import SOURCES, ReplanRefused, query_event
 from doremi_bt.detector import Detector, Verdict, ask_detector, detector_confirmations, detector_latency
 from doremi_bt.errors import ConfigError, DoremiError
 from doremi_bt.events import EventLog
+from doremi_bt.facts import sentence_key
 from doremi_bt.history import History, Violation
 from doremi_bt.no_progress import NoProgressGuard
 from doremi_bt.plan import Constraint, Feedback, Step, render_action, render_plan
@@ -87,9 +88,12 @@ class Episode:
         task_name: str | None = None,
         goal_check: Callable[[World], bool] | None = None,
         goal_shortfall: Callable[[World], Sequence[str]] | None = None,
+        urgent_constraints: Sequence[str] = (),
     ) -> None:
         require_world(world)
         self.task = task
+        # The task's ``urgent_constraints``: one "No" makes their violation, from any detector.
+        self.urgent = frozenset(sentence_key(text) for text in urgent_constraints)
         self.world = world
         self.planner = planner
         self.strategy = strategy
@@ -253,6 +257,8 @@ class Episode:
     def confirmations(self, source: str = "detector", constraint: Constraint | None = None) -> int:
         detector = self._source(source)
         assert detector is not None
+        if constraint is not None and sentence_key(constraint.text) in self.urgent:
+            return 1
         return detector_confirmations(detector, constraint)
 
     def latency_s(self, source: str = "detector") -> float:

@@ -74,6 +74,12 @@ class Fact:
         return f"{neg}{self.predicate}({', '.join(self.args)})"
 
 
+def sentence_key(sentence: str) -> Fact | str:
+    """What a sentence states, to compare two: its fact where the grammar reads it (so "There is
+    no obstacle in front." and "there is no obstacle in front" match), else its lower-cased words."""
+    return parse_fact(sentence) or " ".join(sentence.strip().rstrip(".").lower().split())
+
+
 def parse_fact(sentence: str) -> Fact | None:
     """The fact a sentence states, or ``None`` when it is outside the grammar."""
     text = " ".join(sentence.strip().rstrip(".").lower().split())

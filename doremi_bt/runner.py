@@ -216,6 +216,7 @@ def build_episode(
         seed=spec.seed,
         goal_check=task.goal_reached,
         goal_shortfall=task.goal_shortfall,
+        urgent_constraints=task.urgent_constraints,
     )
     return episode, task
 

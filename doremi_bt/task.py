@@ -47,8 +47,8 @@ class Task:
     # detector sees them (a vocabulary cannot tell: the humanoid's includes the arm's words).
     world_name: ClassVar[str] = ""
     # Constraints whose violation does harm within a detector period or two (an obstacle the robot
-    # is running into): a learned detector calls them violated on the first No, whatever its
-    # ``confirm`` (3 agreeing Nos cost 0.4 s, and at a run's speed that is a collision).
+    # is running into): the episode calls them violated on the first No, whatever confirmations
+    # its detector asks for (3 agreeing Nos cost 0.4 s, and at a run's speed that is a collision).
     urgent_constraints: ClassVar[tuple[str, ...]] = ()
     time_limit_s: float = defaults.TIME_LIMIT_S
     # [s] how long the goal must go on holding after the plan ends (0: reaching it is an event)

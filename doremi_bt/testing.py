@@ -221,11 +221,12 @@ def make_symbolic_episode(
     goal_check: Callable[[Any], bool] | None = None,
     goal_shortfall: Callable[[Any], Sequence[str]] | None = None,
     skills: SkillRegistry | Sequence[type[SkillLeaf]] = (),
+    urgent_constraints: Sequence[str] = (),
     **strategy_options: Any,
 ) -> Episode:
     """An episode on the symbolic world, built and set up, ready to tick. ``plan`` is plan text
     (run by a ``ScriptedPlanner``) or any planner; ``skills`` (a registry or leaf classes) join the
-    symbolic pick and place."""
+    symbolic pick and place; ``urgent_constraints`` as a task's (one "No" makes their violation)."""
     registry = SYMBOLIC_SKILLS.merged(skills) if skills else SYMBOLIC_SKILLS
     planner = ScriptedPlanner(plan, actions=registry.actions()) if isinstance(plan, str) else plan
     shape = STRATEGIES.get(strategy)(registry, **strategy_options)
@@ -240,6 +241,7 @@ def make_symbolic_episode(
         limits=limits,
         goal_check=goal_check,
         goal_shortfall=goal_shortfall,
+        urgent_constraints=urgent_constraints,
     )
     episode.build()
     return episode

@@ -26,7 +26,7 @@ from robots.humanoid_views import CAMERA_OF_WHAT, CAMERAS, camera_view_now, faci
 from robots.humanoid_world import OBSTACLE_HALF_M, TABLE_HALF_M, HumanoidWorld
 from robots.pybullet_world import CameraView
 from trees.humanoid_planner import NO_OBSTACLE, NOT_ON_SIDE, STANDING
-from trees.humanoid_tasks import FOODS, STANDS
+from trees.humanoid_tasks import FOODS, MoveBox, PrepareFood
 
 COURSE, MOVE_BOX, PREPARE_FOOD = "obstacle-avoidance", "move-box", "prepare-food"
 KINDS: tuple[str, ...] = (
@@ -43,11 +43,12 @@ KINDS: tuple[str, ...] = (
 CAMERA_OF_KIND: dict[str, str] = {kind: CAMERA_OF_WHAT[kind.split(":")[1]] for kind in KINDS}
 BOX_DESTINATION = "gray table"
 FOOD_DESTINATION = "dining table"
-# Every receptacle of the task's world: Inner Monologue's scene description states where each
-# object is (``HumanoidWorld.describable_constraints``), beyond the planner's destination.
+DESTINATION = {MOVE_BOX: BOX_DESTINATION, PREPARE_FOOD: FOOD_DESTINATION}
+# Every receptacle of the task's world (the tasks' own list): Inner Monologue's scene description
+# states where each object is (``HumanoidWorld.describable_constraints``), not only the destination.
 RECEPTACLES: dict[str, tuple[str, ...]] = {
-    MOVE_BOX: (BOX_DESTINATION, "sofa"),
-    PREPARE_FOOD: (FOOD_DESTINATION, *STANDS),
+    MOVE_BOX: MoveBox.receptacles,
+    PREPARE_FOOD: PrepareFood.receptacles,
 }
 
 
@@ -55,7 +56,7 @@ def sentences_of(task: str, objects: Sequence[str]) -> list[tuple[str, str]]:
     """(kind, sentence) the planner states for ``task`` about ``objects``, in its exact words."""
     if task == COURSE:
         return [(f"{COURSE}:obstacle", NO_OBSTACLE)] + [(f"{COURSE}:obstacle_side", s) for s in NOT_ON_SIDE]
-    destination = BOX_DESTINATION if task == MOVE_BOX else FOOD_DESTINATION
+    destination = DESTINATION[task]
     out: list[tuple[str, str]] = []
     for obj in objects:
         out.append((f"{task}:holding", f"The robot is holding the {obj}"))
@@ -69,7 +70,7 @@ def described_sentences(task: str, objects: Sequence[str]) -> list[tuple[str, st
     a detector trained on the sets can describe the scene to Inner Monologue."""
     if task == COURSE:  # the description states sides as they are, the planner as they must not be
         return [(f"{COURSE}:obstacle_side", s) for s in OBSTACLE_SIDE_SENTENCES]
-    others = RECEPTACLES[task][1:]
+    others = [place for place in RECEPTACLES[task] if place != DESTINATION[task]]
     return [(f"{task}:on_table", f"The {obj} is on the {place}") for obj in objects for place in others]
 
 

@@ -257,6 +257,21 @@ def test_a_detector_can_ask_for_confirmations_but_a_final_check_takes_one_answer
         make_symbolic_episode(TWO_STEPS, detector=type("Bad", (ScriptedDetector,), {"confirmations": 0})())
 
 
+def test_urgent_constraints_need_one_no_whatever_the_detector_asks(ticks):
+    """A task's urgent sentence (the obstacle course's "no obstacle in front") cannot wait for a
+    patient detector's agreeing answers; its other constraints still do. Matched by the fact it
+    states, so the case and the full stop of the task's wording do not matter."""
+    script = {"The robot is holding red block": [True] * 8 + [False]}
+    urgent = make_symbolic_episode(
+        TWO_STEPS, detector=PatientDetector(script), urgent_constraints=("the robot is holding red block.",)
+    )
+    assert urgent.confirmations("detector", Constraint("The robot is holding red block")) == 1
+    assert urgent.confirmations("detector", Constraint("the brown block is on the table")) == 2
+    assert urgent.confirmations("detector") == 2
+    ticks(urgent, 80)
+    assert [(v.constraint, v.t_s) for v in urgent.violations] == [("The robot is holding red block", 1.2)]
+
+
 def test_confirmed_violations_are_reported_a_period_later(ticks):
     detector = ScriptedDetector(fail_from_s={"The robot is holding red block": 1.3})
     episode = make_symbolic_episode(TWO_STEPS, detector=detector, confirmations=2)

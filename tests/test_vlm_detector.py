@@ -456,21 +456,29 @@ def test_confirm_is_read_by_the_conditions_and_no_verdict_is_held_back() -> None
 def test_a_tasks_urgent_constraints_need_one_no_and_the_rest_keep_confirm() -> None:
     """An obstacle the robot runs into cannot wait 3 agreeing frames (0.4 s: measured, 4 of 10
     obstacle courses collided or fell at confirm=3 against 0 at 1): the loop's conditions read
-    one No for the task's urgent sentences and ``confirm`` for the others."""
-    from doremi_bt.detector import detector_confirmations
-    from doremi_bt.runner import make_task
-    from doremi_bt.vlm.bundled import make_bundled_detector
+    one No for the task's urgent sentences and ``confirm`` for the others, with the bundled
+    detector and with a checkpoint folder alike (the episode applies it, not the detector)."""
+    from doremi_bt.runner import RunSpec, build_episode, make_task
+    from doremi_bt.vlm.bundled import HUMANOID_WEIGHTS
     from trees.humanoid_planner import NO_OBSTACLE, NOT_ON_SIDE, STANDING
 
-    course = make_task("obstacle-avoidance", {})
-    assert course.urgent_constraints == (NO_OBSTACLE,)
-    detector = make_bundled_detector("", task=course)
-    assert detector_confirmations(detector, Constraint(NO_OBSTACLE)) == 1
-    assert detector_confirmations(detector, Constraint(NO_OBSTACLE.lower() + ".")) == 1
-    for other in (*NOT_ON_SIDE, STANDING):
-        assert detector_confirmations(detector, Constraint(other)) == 3
-    box = make_bundled_detector("confirm=2", task=make_task("move-box", {}))
-    assert detector_confirmations(box, Constraint("The robot is holding the box")) == 2
+    assert make_task("obstacle-avoidance", {}).urgent_constraints == (NO_OBSTACLE,)
+    for spec in ("vlm", f"blip2:{HUMANOID_WEIGHTS},confirm=3"):
+        episode, _ = build_episode(
+            RunSpec(task="obstacle-avoidance", strategy="doremi", seed=0, detector=spec)
+        )
+        try:
+            assert episode.confirmations("detector", Constraint(NO_OBSTACLE)) == 1
+            assert episode.confirmations("detector", Constraint(NO_OBSTACLE.lower() + ".")) == 1
+            for other in (*NOT_ON_SIDE, STANDING):
+                assert episode.confirmations("detector", Constraint(other)) == 3
+        finally:
+            episode.world.close()
+    box, _ = build_episode(RunSpec(task="move-box", strategy="doremi", seed=0, detector="vlm:confirm=2"))
+    try:
+        assert box.confirmations("detector", Constraint("The robot is holding the box")) == 2
+    finally:
+        box.world.close()
 
 
 def test_words_the_bundled_detector_never_learned_are_refused_not_guessed() -> None:

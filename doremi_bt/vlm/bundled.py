@@ -25,7 +25,6 @@ from doremi_bt.vlm.detector import (
     ThresholdedDetector,
     knows_the_task,
     load_detector,
-    urgent_of,
 )
 
 HUMANOID_WEIGHTS = Path(__file__).parent / "weights_humanoid"
@@ -102,7 +101,5 @@ def make_bundled_detector(argument: str, *, task: Any = None, world: Any = None,
             "accepted: finetuned=0, or no finetuned option"
         )
     if finetuned is not False and has_adapter:
-        return ThresholdedDetector(
-            knows_the_task(_with_adapter(folder, options, name), task), urgent_of(task)
-        )
-    return ThresholdedDetector(knows_the_task(load_detector(folder, options), task), urgent_of(task))
+        return ThresholdedDetector(knows_the_task(_with_adapter(folder, options, name), task))
+    return ThresholdedDetector(knows_the_task(load_detector(folder, options), task))

@@ -341,18 +341,12 @@ class ThresholdedDetector:
     violation is called only after N consecutive "No" answers, so one misread frame does not abort
     a skill that is going fine, at the cost of (N - 1) detector periods of reaction time. The
     verdicts themselves are never held back: the check when a skill finishes takes the answer of
-    that frame (a block that slid off as the cup left is not reported stacked). The ``urgent``
-    sentences (a task's ``urgent_constraints``) need one No only: their harm comes sooner than N
-    periods.
+    that frame (a block that slid off as the cup left is not reported stacked).
     """
 
-    def __init__(self, inner: Blip2Detector, urgent: Sequence[str] = ()) -> None:
+    def __init__(self, inner: Blip2Detector) -> None:
         self.inner = inner
         self.confirmations = inner.options.confirm
-        self.urgent = frozenset(_sentence_key(text) for text in urgent)
-
-    def confirmations_for(self, constraint: Constraint) -> int:
-        return 1 if _sentence_key(constraint.text) in self.urgent else self.confirmations
 
     def detect(self, observation: Any, constraints: Sequence[Constraint]) -> list[Any]:
         from doremi_bt.detector import Verdict
@@ -362,14 +356,6 @@ class ThresholdedDetector:
 
     def __repr__(self) -> str:
         return repr(self.inner)
-
-
-def _sentence_key(text: str) -> str:
-    return " ".join(text.rstrip(".").lower().split())
-
-
-def urgent_of(task: Any) -> tuple[str, ...]:
-    return tuple(getattr(task, "urgent_constraints", ()) or ())
 
 
 _LOADED: dict[tuple[str, DetectorOptions], Blip2Detector] = {}
@@ -408,7 +394,7 @@ def make_blip2_detector(argument: str, *, task: Any = None, world: Any = None, r
             "--detector blip2 needs a checkpoint folder: --detector blip2:DIR[,device=cuda,dtype=float16,"
             "threshold=0.5]"
         )
-    return ThresholdedDetector(knows_the_task(load_detector(folder, options), task), urgent_of(task))
+    return ThresholdedDetector(knows_the_task(load_detector(folder, options), task))
 
 
 def knows_the_task(detector: Any, task: Any) -> Any:

@@ -1,9 +1,13 @@
-"""The optimiser and learning-rate schedule every training stage uses (torch imported on call)."""
+"""What every training stage shares: the optimiser, the learning-rate schedule, a seeded head,
+one optimiser step and the progress lines (torch imported on call)."""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
+
+import numpy as np
 
 
 def adamw(parameters: list[Any], lr: float) -> Any:
@@ -49,3 +53,34 @@ def take_step(loss: Any, optimizer: Any, schedule: Any, parameters: list[Any]) -
     torch.nn.utils.clip_grad_norm_(parameters, 1.0)
     optimizer.step()
     schedule.step()
+
+
+class StepLog:
+    """A training loop's progress lines: the means of each step's (loss, accuracy) since the last
+    line, every ``every`` steps, as "<label> step k/<total>: loss L, <accuracy> A<suffix>" (an
+    accuracy of NaN, a step with nothing to score, is left out of its mean)."""
+
+    def __init__(
+        self,
+        log: Callable[[str], None],
+        label: str,
+        total: int,
+        every: int,
+        accuracy: str = "accuracy",
+        suffix: str = "",
+    ) -> None:
+        self.log, self.label, self.total, self.every = log, label, total, every
+        self.accuracy, self.suffix = accuracy, suffix
+        self.values: list[tuple[float, float]] = []
+
+    def add(self, step: int, loss: float, accuracy: float) -> None:
+        """Record step ``step`` (counted from 0); print a line after every ``every``-th."""
+        self.values.append((loss, accuracy))
+        if (step + 1) % self.every:
+            return
+        losses, accuracies = np.array(self.values).T
+        self.values = []
+        self.log(
+            f"{self.label} step {step + 1}/{self.total}: loss {np.mean(losses):.4f}, "
+            f"{self.accuracy} {np.nanmean(accuracies):.3f}{self.suffix}"
+        )

@@ -21,7 +21,7 @@ import numpy as np
 
 from doremi_bt.vlm.colour_words import alignment_loss, slot_colours
 from doremi_bt.vlm.dataset import COLORS, SceneSet
-from doremi_bt.vlm.optim import adamw, seeded_head, take_step, warmup_cosine
+from doremi_bt.vlm.optim import StepLog, adamw, seeded_head, take_step, warmup_cosine
 from doremi_bt.vlm.pixels import pixels_from_uint8
 from doremi_bt.vlm.prompt import encode_questions, question_for
 from doremi_bt.vlm.train_config import TrainConfig
@@ -188,32 +188,27 @@ def train_language(
     optimizer = adamw(parameters, config.language_lr)
     schedule = warmup_cosine(optimizer, config.language_steps)
     rng = np.random.default_rng([config.seed, 2])
-    running = []
+    progress = StepLog(log, "language", config.language_steps, config.log_every)
     for step in range(config.language_steps):
         rows = torch.from_numpy(rng.integers(0, len(bank), size=config.batch_questions))
         scenes_in = bank.scene[rows]
         unique, index = torch.unique(scenes_in, return_inverse=True)
         features = image_features_from_vision(model, cache[unique].float())
-        running.append(
-            _question_step(
-                model,
-                features,
-                index,
-                bank,
-                rows,
-                yes_no,
-                query_head,
-                targets,
-                unique,
-                optimizer,
-                schedule,
-                parameters,
-            )
+        loss, accuracy = _question_step(
+            model,
+            features,
+            index,
+            bank,
+            rows,
+            yes_no,
+            query_head,
+            targets,
+            unique,
+            optimizer,
+            schedule,
+            parameters,
         )
-        if (step + 1) % config.log_every == 0:
-            loss_mean, acc = np.mean(running, axis=0)
-            log(f"language step {step + 1}/{config.language_steps}: loss {loss_mean:.4f}, accuracy {acc:.3f}")
-            running = []
+        progress.add(step, loss, accuracy)
         if (step + 1) % config.checkpoint_every == 0:
             checkpoint(f"language step {step + 1}")
     for parameter in model.vision_model.parameters():
@@ -254,7 +249,7 @@ def train_joint(
     optimizer = adamw(parameters, lr)
     schedule = warmup_cosine(optimizer, steps)
     model.train()
-    running = []
+    progress = StepLog(log, label, steps, log_every)
     for step in range(steps):
         chosen = rng.choice(scene_ids, size=min(batch_images, len(scene_ids)), replace=False)
         rows = torch.tensor([r for s in chosen for r in by_scene[int(s)]])
@@ -262,26 +257,22 @@ def train_joint(
         images, _ = shifted(scenes.images[chosen], scenes.masks[chosen], shift_px, rng)
         pixels = pixels_from_uint8(images, processor)
         features = model.get_image_features(pixel_values=pixels, return_dict=True)
-        running.append(
-            _question_step(
-                model,
-                features,
-                index,
-                bank,
-                rows,
-                yes_no,
-                query_head,
-                targets,
-                torch.from_numpy(chosen),
-                optimizer,
-                schedule,
-                parameters,
-            )
+        shown = torch.from_numpy(chosen)
+        loss, accuracy = _question_step(
+            model,
+            features,
+            index,
+            bank,
+            rows,
+            yes_no,
+            query_head,
+            targets,
+            shown,
+            optimizer,
+            schedule,
+            parameters,
         )
-        if (step + 1) % log_every == 0:
-            loss_mean, acc = np.mean(running, axis=0)
-            log(f"{label} step {step + 1}/{steps}: loss {loss_mean:.4f}, accuracy {acc:.3f}")
-            running = []
+        progress.add(step, loss, accuracy)
         if checkpoint is not None and (step + 1) % checkpoint_every == 0:
             checkpoint(f"{label} step {step + 1}")
     model.eval()

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from doremi_bt.vlm.dataset import SceneSet
-from doremi_bt.vlm.optim import adamw, seeded_head, take_step, warmup_cosine
+from doremi_bt.vlm.optim import StepLog, adamw, seeded_head, take_step, warmup_cosine
 from doremi_bt.vlm.pixels import pixels_from_uint8
 from doremi_bt.vlm.train_config import TrainConfig
 from doremi_bt.vlm.vision_stage import shifted
@@ -59,7 +59,9 @@ def train_vision_on_sentences(
     rng = np.random.default_rng([config.seed, 1])
     log(f"vision stage on {len(sentences)} question sentences (no object masks in the set)")
     vision.train()
-    running = []
+    progress = StepLog(
+        log, "vision", config.vision_steps, config.log_every, "answer accuracy", " (sentence head)"
+    )
     for step in range(config.vision_steps):
         batch = rng.integers(0, len(scenes.images), size=config.batch_images)
         images, _ = shifted(scenes.images[batch], scenes.masks[batch], config.shift_px, rng)
@@ -70,12 +72,5 @@ def train_vision_on_sentences(
         loss = torch.nn.functional.binary_cross_entropy_with_logits(logits[asked], wanted[asked])
         take_step(loss, optimizer, schedule, parameters)
         accuracy = ((logits.detach()[asked] > 0).float() == wanted[asked]).float().mean()
-        running.append((float(loss.detach()), float(accuracy)))
-        if (step + 1) % config.log_every == 0:
-            loss_mean, accuracy_mean = np.mean(running, axis=0)
-            log(
-                f"vision step {step + 1}/{config.vision_steps}: loss {loss_mean:.4f}, "
-                f"answer accuracy {accuracy_mean:.3f} (sentence head)"
-            )
-            running = []
+        progress.add(step, float(loss.detach()), float(accuracy))
     vision.eval()

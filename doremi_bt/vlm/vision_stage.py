@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from doremi_bt.vlm.dataset import COLORS, SUPPORT_CLASSES, SceneSet
-from doremi_bt.vlm.optim import adamw, seeded_head, take_step, warmup_cosine
+from doremi_bt.vlm.optim import StepLog, adamw, seeded_head, take_step, warmup_cosine
 from doremi_bt.vlm.pixels import pixels_from_uint8
 from doremi_bt.vlm.train_config import TrainConfig
 
@@ -118,7 +118,7 @@ def train_vision(
     slot_rgb = torch.from_numpy(np.asarray(scenes.block_rgb, dtype=np.float32))
     patch_px = vision.config.patch_size
     vision.train()
-    running = []
+    progress = StepLog(log, "vision", config.vision_steps, config.log_every, "role accuracy", " (patch)")
     for step in range(config.vision_steps):
         batch = rng.integers(0, len(scenes.images), size=config.batch_images)
         images, batch_masks = shifted(scenes.images[batch], scenes.masks[batch], config.shift_px, rng)
@@ -137,12 +137,5 @@ def train_vision(
         )
         loss = presence_loss + describe
         take_step(loss, optimizer, schedule, parameters)
-        running.append((float(loss.detach()), float(accuracy)))
-        if (step + 1) % config.log_every == 0:
-            loss_mean, role_mean = np.nanmean(running, axis=0)
-            log(
-                f"vision step {step + 1}/{config.vision_steps}: loss {loss_mean:.4f}, "
-                f"role accuracy {role_mean:.3f} (patch)"
-            )
-            running = []
+        progress.add(step, float(loss.detach()), float(accuracy))
     vision.eval()
