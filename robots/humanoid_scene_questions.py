@@ -1,8 +1,8 @@
 """Cameras and labelled questions for the humanoid world's scene sets (``robots.humanoid_scenes``).
 
-Two cameras, because the head camera cannot see the hands (``robots.humanoid_views``): ``head``
-for the obstacle course's sentences, ``chase`` for "The robot is holding the X", "The X is on the
-Y" and "The robot is standing".
+One camera per kind of sentence (``robots.humanoid_views``): ``head`` for the obstacle course's
+sentences, ``hands`` for "The robot is holding the X", ``place`` (aimed at Y) for "The X is on the
+Y", ``chase`` for "The robot is standing".
 
 A question's kind is ``"<task>:<what>"`` (``KINDS``), so a trainer can tell the task families and
 the camera (``CAMERA_OF_KIND``) apart; ``<what>`` is ``humanoid_views.question_what`` of the
@@ -22,7 +22,7 @@ from doremi_bt.vlm.dataset import CAMERA_JITTER_DEG, CAMERA_JITTER_M, Question
 from robots.humanoid_config import OBSTACLE_SIDE_SENTENCES
 from robots.humanoid_oracle import evaluate
 from robots.humanoid_predicates import FRONT_HALF_WIDTH_M, FRONT_RANGE_M
-from robots.humanoid_views import CAMERA_OF_WHAT, CAMERAS, camera_view_now, facing_yaw, question_what  # noqa: F401
+from robots.humanoid_views import CAMERA_OF_WHAT, CAMERAS, question_what, world_view  # noqa: F401
 from robots.humanoid_world import OBSTACLE_HALF_M, TABLE_HALF_M, HumanoidWorld
 from robots.pybullet_world import CameraView
 from trees.humanoid_planner import NO_OBSTACLE, NOT_ON_SIDE, STANDING
@@ -107,13 +107,12 @@ def camera_view(
     camera: str,
     size_px: int,
     jitter: np.ndarray | None = None,
-    yaw_rad: float | None = None,
+    place: str | None = None,
 ) -> CameraView:
-    """The ``head`` or ``chase`` view of the robot now, following ``yaw_rad`` (None: the heading;
-    ``humanoid_views.facing_yaw``); ``jitter`` (dx, dy, dz [m], dyaw, dpitch [deg]) moves it a
-    little, as a camera that is not mounted exactly."""
-    yaw = world.yaw_rad() if yaw_rad is None else yaw_rad
-    view = camera_view_now(world.torso_position(), yaw, camera, size_px)
+    """The ``camera`` view of the robot now (the ``place`` camera aimed at ``place``);
+    ``jitter`` (dx, dy, dz [m], dyaw, dpitch [deg]) moves it a little, as a camera that is not
+    mounted exactly."""
+    view = world_view(world, camera, size_px, place)
     if jitter is None:
         return view
     return _moved(view, jitter)

@@ -5,11 +5,14 @@ running posture recorded from the policy, the torso anywhere, and per image one 
 
 - obstacle-avoidance (head camera): no obstacle, or one or two walls in front, just beside the
   corridor, or just beyond its 4 m reach;
-- move-box (chase camera): the box held (facing a table, or carried out on the floor between
-  places), on the gray table or the sofa, just dropped beside the robot, or on the floor beside
-  the table;
-- prepare-food (chase camera): foods on the dining table or a stand, one held (sometimes carried
-  out on the floor), some beside the table.
+- move-box: the box held (facing a table, or carried out on the floor between places), on the
+  gray table or the sofa, just dropped beside the robot, or on the floor beside the table;
+- prepare-food: foods on the dining table or a stand, one held (sometimes carried out on the
+  floor), some beside the table.
+
+A move-box or prepare-food layout is shown by one of the cameras its sentences need (``hands``,
+``place`` aimed at the layout's table or another receptacle, ``chase``; ``VIEW_SHARES``) and asks
+that camera's sentences only, as the loop shows each sentence its own camera.
 
 Episode frames (:class:`HumanoidEpisodeFrames`) are the detector queries of DoReMi episodes of the
 three tasks (oracle detector, drops and pick failures on), each kept with some probability and
@@ -38,14 +41,15 @@ from robots.humanoid_scene_questions import (
     FOOD_DESTINATION,
     MOVE_BOX,
     PREPARE_FOOD,
+    RECEPTACLES,
     camera_view,
     draw_jitter,
-    facing_yaw,
     hidden_objects,
     kind_of,
     label_questions,
     set_sentences,
 )
+from robots.humanoid_views import place_of_sentence, view_of_sentence
 from robots.humanoid_world import (
     OBSTACLE_HALF_M,
     TABLE_HALF_M,
@@ -76,6 +80,9 @@ EPISODE_KEEP_PROB = 0.25
 EPISODE_FRAMES_MAX = 6  # frames kept per episode: a set spans many episodes and all three tasks
 CORRIDOR_EDGE_M = 0.5 + OBSTACLE_HALF_M[1]  # [m] wall centre offset where its edge meets the corridor
 EPISODE_DROP_PROBS = (0.0, 0.02, 0.05, 0.1)
+# Of the move-box and prepare-food layouts: the camera shown ("standing" is near-certain, so few).
+VIEW_SHARES: dict[str, float] = {"hands": 0.42, "place": 0.45, "chase": 0.13}
+OTHER_PLACE_SHARE = 0.2  # of the place views: aimed at a receptacle other than the layout's table
 
 
 def _yaw_quaternion(yaw: float) -> tuple[float, float, float, float]:
@@ -218,7 +225,7 @@ class RandomHumanoidScenes:
         self._pose_robot(xy, bearing + math.pi + float(rng.uniform(-0.5, 0.5)), rng)
 
     # ------------------------------------------------------------------ families
-    def _course(self, rng: np.random.Generator) -> list[str]:
+    def _course(self, rng: np.random.Generator) -> tuple[str, list[str]]:
         xy = np.array(COURSE_AREA_M) + rng.uniform(-10, 10, 2)
         yaw = float(rng.uniform(-math.pi, math.pi))
         self._pose_robot(xy, yaw, rng)
@@ -235,9 +242,9 @@ class RandomHumanoidScenes:
                 ahead, side = 4.0 + OBSTACLE_HALF_M[0] + rng.uniform(0.05, 2.0), rng.uniform(-1.0, 1.0)
             centre = xy + ahead * forward + side * left
             self._set_obstacle(i, centre, yaw + float(rng.uniform(-0.3, 0.3)))
-        return []
+        return "", []
 
-    def _move_box(self, rng: np.random.Generator) -> list[str]:
+    def _move_box(self, rng: np.random.Generator) -> tuple[str, list[str]]:
         table = BOX_DESTINATION if rng.random() < 0.7 else "sofa"
         self._face_table(table, rng)
         case = rng.choice(["held", "carried", "on_table", "on_other", "dropped", "beside_table"])
@@ -254,9 +261,9 @@ class RandomHumanoidScenes:
             self._beside("box", self.world.torso_position()[:2], rng, (0.4, 1.0))
         else:
             self._beside("box", centre, rng, (TABLE_HALF_M + 0.25, TABLE_HALF_M + 0.8))
-        return ["box"]
+        return table, ["box"]
 
-    def _prepare_food(self, rng: np.random.Generator) -> list[str]:
+    def _prepare_food(self, rng: np.random.Generator) -> tuple[str, list[str]]:
         # The dining table most, the stands often enough that "on the fridge" has its Yes images.
         table = FOOD_DESTINATION if rng.random() < 0.6 else str(rng.choice(STANDS))
         self._face_table(table, rng)
@@ -272,35 +279,49 @@ class RandomHumanoidScenes:
                 self._on_table(food, table, rng)
             else:
                 self._beside(food, centre, rng, (TABLE_HALF_M + 0.15, TABLE_HALF_M + 0.7))
-        return foods
+        return table, foods
 
     def render(self, index: int) -> HumanoidFrame:
         streams = self.streams
         self._clear()
         family = FAMILIES[index % len(FAMILIES)]  # an equal share of each task family
-        objects = {COURSE: self._course, MOVE_BOX: self._move_box, PREPARE_FOOD: self._prepare_food}[family](
-            streams.layouts
-        )
-        candidates = set_sentences(family, objects)
-        camera = CAMERA_OF_KIND[candidates[0][0]]
-        if camera == "chase":  # every walk also keeps "The robot is standing" (trees.humanoid_planner)
+        table, objects = {COURSE: self._course, MOVE_BOX: self._move_box, PREPARE_FOOD: self._prepare_food}[
+            family
+        ](streams.layouts)
+        camera, place = self._pick_view(family, table, streams.layouts)
+        candidates = [
+            (kind, text)
+            for kind, text in set_sentences(family, objects)
+            if (CAMERA_OF_KIND[kind], place) == (camera, _place_aimed(camera, text))
+        ]
+        if camera == "chase":  # every walk keeps "The robot is standing" (trees.humanoid_planner)
             if streams.layouts.random() < FALLEN_SHARE:
                 self._lie_down(streams.layouts)
             candidates.append((f"{family}:standing", STANDING))
         jitter = draw_jitter(streams.jitter) if streams.jitter.random() < self.config.camera_jitter else None
-        view = camera_view(self.world, camera, self.config.image_size_px, jitter)
-        hidden = hidden_objects(self.world, view) if camera == "chase" else frozenset()
+        view = camera_view(self.world, camera, self.config.image_size_px, jitter, place)
+        hidden = hidden_objects(self.world, view) if camera != "head" else frozenset()
         questions = label_questions(
             self.world, index, candidates, streams.questions, self.config.questions_per_scene, hidden=hidden
         )
         image = self.world._render_view_rgb(view)
         return HumanoidFrame(image, questions, jitter is not None, "scene")
 
+    def _pick_view(self, family: str, table: str, rng: np.random.Generator) -> tuple[str, str | None]:
+        """(camera, place aimed at) that shows this layout (see ``VIEW_SHARES``)."""
+        if family == COURSE:
+            return "head", None
+        camera = str(rng.choice(list(VIEW_SHARES), p=list(VIEW_SHARES.values())))
+        if camera != "place":
+            return camera, None
+        others = [place for place in RECEPTACLES[family] if place != table]
+        return camera, str(rng.choice(others)) if rng.random() < OTHER_PLACE_SHARE else table
+
 
 class HumanoidEpisodeFrames:
     """Runs DoReMi episodes of the humanoid tasks and keeps frames of their detector queries,
-    one image per view the kept query's questions need (a camera, and for the chase camera the
-    heading or the place an "on" sentence names)."""
+    one image per view the kept query's questions need (a camera, and for the place camera the
+    place an "on" sentence names)."""
 
     def __init__(self, config: DatasetConfig) -> None:
         self.config = config
@@ -338,12 +359,12 @@ class HumanoidEpisodeFrames:
             world: HumanoidWorld = observation.world
             kinds = [(kind_of(task, text), text.rstrip(".")) for text in asked]
             objects = [o for o in world.object_names() if task == MOVE_BOX or o in FOODS]
-            # One image per view the loop shows: the head, the chase camera on the heading, and
-            # the chase camera facing each place an asked "on" sentence names (humanoid_views).
-            asked_views = [(_view_of(world, k, t), (k, t)) for k, t in kinds if k is not None]
-            candidate_views = [(_view_of(world, *c), c) for c in set_sentences(task, objects)]
+            # One image per view the loop shows: each camera, the place camera once per place an
+            # asked "on" sentence names (humanoid_views.view_of_sentence).
+            asked_views = [(view_of_sentence(world, t), (k, t)) for k, t in kinds if k is not None]
+            candidate_views = [(view_of_sentence(world, t), (k, t)) for k, t in set_sentences(task, objects)]
             for view_key in dict.fromkeys(key for key, _ in asked_views):
-                camera, yaw = view_key
+                camera, place = view_key
                 mine = [pair for key, pair in asked_views if key == view_key]
                 if len(frames) >= min(count, episode_start + EPISODE_FRAMES_MAX):
                     continue
@@ -354,8 +375,8 @@ class HumanoidEpisodeFrames:
                     if streams.jitter.random() < self.config.camera_jitter
                     else None
                 )
-                view = camera_view(world, camera, size, jitter, yaw)
-                hidden = hidden_objects(world, view) if camera == "chase" else frozenset()
+                view = camera_view(world, camera, size, jitter, place)
+                hidden = hidden_objects(world, view) if camera != "head" else frozenset()
                 per_scene = self.config.questions_per_scene
                 questions = label_questions(
                     world, index, candidates, streams.questions, per_scene, mine, hidden
@@ -379,10 +400,8 @@ class HumanoidEpisodeFrames:
         return frames
 
 
-def _view_of(world: HumanoidWorld, kind: str, sentence: str) -> tuple[str, float]:
-    """(camera, yaw) of the image the loop shows for a sentence of ``kind``."""
-    camera = CAMERA_OF_KIND[kind]
-    return camera, facing_yaw(world, sentence) if camera == "chase" else world.yaw_rad()
+def _place_aimed(camera: str, sentence: str) -> str | None:
+    return place_of_sentence(sentence) if camera == "place" else None
 
 
 def generate_humanoid_scenes(config: DatasetConfig) -> SceneSet:

@@ -14,6 +14,7 @@ from doremi_bt.vlm.dataset import DatasetConfig, SceneSet, generate_scenes
 from robots import humanoid_predicates as predicates
 from robots.humanoid_scene_questions import CAMERA_OF_KIND, KINDS
 from robots.humanoid_scenes import RandomHumanoidScenes, generate_humanoid_scenes
+from robots.humanoid_views import place_of_sentence
 from trees.humanoid_planner import NO_OBSTACLE, NOT_ON_SIDE, STANDING
 
 SIZE = 48
@@ -35,10 +36,13 @@ def test_shapes_and_arm_only_targets(small_set: SceneSet) -> None:
     assert (small_set.masks == -1).all() and (small_set.supports == 0).all()
     assert list(small_set.sources) == ["scene"] * 9
     assert {q.kind for q in small_set.questions} <= set(KINDS)
-    # every image asks about one camera's kinds only (it is rendered from that camera)
+    # every image asks about one camera's kinds only (it is rendered from that camera), and a
+    # place view about the one place it is aimed at
     for scene in range(9):
         cameras = {CAMERA_OF_KIND[q.kind] for q in small_set.questions if q.scene == scene}
         assert len(cameras) == 1
+        places = {place_of_sentence(q.text) for q in small_set.questions if q.scene == scene}
+        assert len(places) == 1 and (None in places) == (cameras != {"place"})
 
 
 def test_each_image_is_balanced(small_set: SceneSet) -> None:

@@ -23,8 +23,10 @@ from robots.humanoid_views import (
     CAMERA_OF_WHAT,
     camera_of_sentence,
     camera_view_now,
-    facing_yaw,
+    place_of_sentence,
     question_what,
+    view_of_sentence,
+    world_view,
 )
 from robots.humanoid_world import (
     HumanoidObservation,
@@ -49,18 +51,19 @@ def world() -> Iterator[HumanoidWorld]:
         yield w
 
 
-def test_obstacle_sentences_use_the_head_camera_the_others_the_chase_camera() -> None:
+def test_each_kind_of_sentence_has_its_camera() -> None:
     for sentence in (NO_OBSTACLE, *NOT_ON_SIDE, "There is an obstacle in front"):
         assert camera_of_sentence(sentence) == "head", sentence
-    for sentence in (
-        STANDING,
-        "The robot is holding the box",
-        "The robot is not holding the apple",
-        "The box is on the gray table",
-        "the apple is on the dining table.",
-        "Something no parser reads",
+    for sentence in ("The robot is holding the box", "The robot is not holding the apple"):
+        assert camera_of_sentence(sentence) == "hands", sentence
+    for sentence, place in (
+        ("The box is on the gray table", "gray table"),
+        ("the apple is on the dining table.", "dining table"),
+        ("The apple is not on the counter", "counter"),
     ):
-        assert camera_of_sentence(sentence) == "chase", sentence
+        assert camera_of_sentence(sentence) == "place" and place_of_sentence(sentence) == place
+    for sentence in (STANDING, "Something no parser reads"):
+        assert camera_of_sentence(sentence) == "chase" and place_of_sentence(sentence) is None
 
 
 def test_the_scene_sets_kinds_and_the_observation_share_one_classification() -> None:
@@ -78,24 +81,41 @@ def test_the_scene_sets_kinds_and_the_observation_share_one_classification() -> 
     assert question_what(None) is None
 
 
-def test_image_for_returns_the_head_image_or_the_chase_image(world: HumanoidWorld) -> None:
+def test_image_for_returns_each_sentences_camera_image(world: HumanoidWorld) -> None:
     observation = world.observe()
     assert isinstance(observation, HumanoidObservation)
     head = observation.image_for(NO_OBSTACLE)
     assert head is observation.rgb  # .rgb stays the head camera
-    chase = observation.image_for("The robot is holding the box")
-    assert chase.shape == head.shape == (32, 32, 3) and chase.dtype == np.uint8
-    assert not np.array_equal(chase, head)
-    assert observation.image_for("The robot is standing") is chase
-    # "on the Y" turns the chase camera to face Y (a put-down ends with the robot past the table)
+    hands = observation.image_for("The robot is holding the box")
+    chase = observation.image_for(STANDING)
+    assert hands.shape == chase.shape == head.shape == (32, 32, 3) and hands.dtype == np.uint8
+    assert not np.array_equal(hands, head) and not np.array_equal(chase, hands)
+    # "on the Y" aims the place camera at Y (a put-down ends with the robot past the table)
     on_table = observation.image_for("The box is on the gray table")
     assert on_table is observation.image_for("the box is on the gray table.")  # rendered once
-    x, y, _ = world.torso_position()
-    tx, ty, _ = world.position_of("gray table")
-    view = camera_view_now(world.torso_position(), math.atan2(ty - y, tx - x), "chase", 32)
-    assert np.array_equal(on_table, world._render_view_rgb(view))
-    assert facing_yaw(world, "The box is on the sofa") != facing_yaw(world, "The box is on the gray table")
-    assert facing_yaw(world, "The robot is holding the box") == world.yaw_rad()
+    assert np.array_equal(on_table, world._render_view_rgb(world_view(world, "place", 32, "gray table")))
+    assert not np.array_equal(on_table, observation.image_for("The box is on the sofa"))
+    # a place the world lacks: no camera can aim at it, so the chase view answers
+    assert view_of_sentence(world, "The box is on the moon") == ("chase", None)
+    assert observation.image_for("The box is on the moon") is chase
+
+
+def test_the_place_view_is_aimed_at_the_place_and_zooms_with_distance() -> None:
+    place = np.array([4.0, 0.0, 0.7])
+    near = camera_view_now(np.array([3.0, 0.0, 1.2]), 0.0, "place", 32, place)
+    far = camera_view_now(np.array([-6.0, 0.0, 1.2]), math.pi, "place", 32, place)  # facing away
+    assert near.target_m == far.target_m == (4.0, 0.0, 0.7)
+    assert far.fov_deg < near.fov_deg and far.far_m > 10.0
+    assert far.eye_m[0] > -6.0  # the head turns to the place, whatever the heading
+    with pytest.raises(ConfigError, match="needs a place"):
+        camera_view_now(np.zeros(3), 0.0, "place", 32)
+
+
+def test_the_hands_view_looks_at_the_carried_load(world: HumanoidWorld) -> None:
+    view = world_view(world, "hands", 32)
+    x, y, z = world.torso_position()
+    assert view.target_m[2] < view.eye_m[2] < z + 0.3  # down, from the head
+    assert math.dist(view.target_m[:2], (x, y)) == pytest.approx(0.35, abs=1e-6)
 
 
 def test_each_camera_renders_once_per_physics_state(
@@ -130,5 +150,7 @@ def test_a_stale_observation_refuses_to_render(world: HumanoidWorld) -> None:
 
 
 def test_an_unknown_camera_is_a_config_error(world: HumanoidWorld) -> None:
-    with pytest.raises(ConfigError, match="accepted: one of \\['head', 'chase'\\]"):
+    with pytest.raises(ConfigError, match="accepted: one of \\['head', 'hands', 'place', 'chase'\\]"):
         world.camera_image("ceiling")
+    with pytest.raises(ConfigError, match="needs a place"):
+        world.camera_image("place")
