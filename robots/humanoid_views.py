@@ -10,10 +10,10 @@
   standing".
 
 The hands and place views replaced the chase camera for the object sentences: at 128 px it showed
-a food as 3-4 px, beside the robot's body or the table's edge, and read "holding" right 85% and
-"on the dining table" 83% of the time. A place view follows the place, not the heading: a put-down
-ends with the robot running on past the table (107-128° off the heading at each of 8 put-downs'
-final checks).
+a food as 3-4 px, beside the robot's body or the table's edge, and the detector read a food's
+"holding" right 85% and its "on the Y" 83% of the time. A place view follows the place, not the
+heading: a put-down ends with the robot running on past the table (107-128° off the heading at
+each of 8 put-downs' final checks).
 
 :func:`question_what` is the one classification of a sentence: the scene sets build their
 question kinds ``"<task>:<what>"`` from it (``robots.humanoid_scene_questions``) and the
@@ -61,8 +61,8 @@ HANDS_FOV_DEG = 60.0  # the load 0.46 m from the eye fills about a quarter of th
 PLACE_MARGIN = 1.1  # the place view spans this many times the place's half side either way
 PLACE_FOV_DEG = (3.0, 100.0)  # [deg] the zoom's range: a place beyond 27 m looks smaller
 CHASE_BACK_M = 2.2  # [m] the chase camera behind the torso
-# Well to the left, so the robot stands beside a table it faces, not over it: from 35° (and 0.9 m
-# up) the body hid the table top, and a box on it looked like a box held (never read as on it).
+# Well to the left (chosen while this camera also answered "on"): from 35° and 0.9 m up the body
+# hid the table top it faced.
 CHASE_SIDE_RAD = math.radians(70.0)
 CHASE_UP_M = 1.2  # [m] above the torso
 CHASE_FOV_DEG = 60.0
@@ -110,7 +110,8 @@ def _place_view(torso_m: np.ndarray, place_m: np.ndarray, place_half_m: float, s
     fov = math.degrees(2.0 * math.atan(PLACE_MARGIN * place_half_m / distance))
     fov = min(max(fov, PLACE_FOV_DEG[0]), PLACE_FOV_DEG[1])
     target = (float(place_m[0]), float(place_m[1]), float(place_m[2]))
-    # The near plane moves out with the place (depth precision on far tables), never past the load.
+    # The near plane moves out with the place (depth precision on far tables); from 1.5 m away it
+    # clips a carried load, which then no longer covers the bottom of the view.
     return CameraView(eye, target, fov, max(0.05, 0.3 * distance), max(30.0, distance + 5.0), size_px)
 
 
