@@ -154,3 +154,15 @@ def test_an_unknown_camera_is_a_config_error(world: HumanoidWorld) -> None:
         world.camera_image("ceiling")
     with pytest.raises(ConfigError, match="needs a place"):
         world.camera_image("place")
+
+
+def test_the_hands_view_shows_the_held_load_large_and_the_place_view_what_lies_on_it() -> None:
+    with HumanoidWorld(SCENE) as world:
+        world.reset(np.random.default_rng(1))
+        box = world._objects["box"].body  # no public body ids
+        on_sofa = world._render_view_body_ids(world_view(world, "place", 32, "sofa"))
+        assert (on_sofa == box).sum() >= 4  # the box, where it starts, on the sofa's view
+        assert (world._render_view_body_ids(world_view(world, "hands", 32)) == box).sum() == 0
+        assert world.attach("box")
+        held = world._render_view_body_ids(world_view(world, "hands", 32))
+        assert (held == box).mean() > 0.1  # the load fills a good part of the hands view
