@@ -36,7 +36,6 @@ from doremi_bt.errors import ConfigError
 from doremi_bt.vlm.dataset import COLORS, SPLIT_SEED_OFFSET, DatasetConfig, Question, SceneSet
 from robots.humanoid_scene_questions import (
     BOX_DESTINATION,
-    CAMERA_OF_KIND,
     COURSE,
     FOOD_DESTINATION,
     MOVE_BOX,
@@ -49,7 +48,7 @@ from robots.humanoid_scene_questions import (
     label_questions,
     set_sentences,
 )
-from robots.humanoid_views import place_of_sentence, view_of_sentence
+from robots.humanoid_views import view_of_sentence
 from robots.humanoid_world import (
     OBSTACLE_HALF_M,
     TABLE_HALF_M,
@@ -292,7 +291,7 @@ class RandomHumanoidScenes:
         candidates = [
             (kind, text)
             for kind, text in set_sentences(family, objects)
-            if (CAMERA_OF_KIND[kind], place) == (camera, _place_aimed(camera, text))
+            if view_of_sentence(self.world, text) == (camera, place)
         ]
         if camera == "chase":  # every walk keeps "The robot is standing" (trees.humanoid_planner)
             if streams.layouts.random() < FALLEN_SHARE:
@@ -398,10 +397,6 @@ class HumanoidEpisodeFrames:
                 episode.world.close()
             self.episodes += 1
         return frames
-
-
-def _place_aimed(camera: str, sentence: str) -> str | None:
-    return place_of_sentence(sentence) if camera == "place" else None
 
 
 def generate_humanoid_scenes(config: DatasetConfig) -> SceneSet:

@@ -169,10 +169,12 @@ def world_view(world: Any, camera: str, size_px: int, place: str | None = None) 
 def view_of_sentence(world: Any, sentence: str) -> tuple[str, str | None]:
     """(camera, place aimed at) of the image that answers ``sentence`` in ``world``: a sentence
     about a place the world lacks is shown the chase view, as no camera can aim at it."""
-    camera, place = camera_of_sentence(sentence), place_of_sentence(sentence)
-    if camera == "place" and place not in world.place_names():
-        return "chase", None
-    return camera, place if camera == "place" else None
+    fact = parse_fact(sentence)  # once: the loop asks this on every query
+    camera = CAMERA_OF_WHAT.get(question_what(fact) or "", "chase")
+    if camera != "place" or fact is None:
+        return camera, None
+    place = fact.args[1]
+    return (camera, place) if place in world.place_names() else ("chase", None)
 
 
 class HumanoidCameras:

@@ -15,6 +15,7 @@ Slot words in the questions stand for the colours drawn on their image (``colour
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -130,36 +131,57 @@ def query_support_head(model: Any, seed: int) -> Any:
     return seeded_head(model.config.qformer_config.hidden_size, 3 + len(ROLES) + 3, seed + 2)
 
 
-def _question_step(
-    model: Any,
-    features: Any,
-    index: Any,
-    bank: QuestionBank,
-    rows: Any,
-    yes_no: Any,
-    query_head: Any,
-    targets: QueryTargets | None,
-    images: Any,
-    optimizer: Any,
-    schedule: Any,
-    parameters: list[Any],
-) -> tuple[float, float]:
-    """One optimiser step on a batch of questions (plus the query-support loss when there is a
-    head); returns its loss and accuracy."""
-    import torch
+@dataclass
+class _QuestionSteps:
+    """What every question step of stages 2 and 3 shares: the model, its questions, the optimiser
+    over the trainable weights (and the query head's, when there is one)."""
 
-    from doremi_bt.vlm.detector import score_questions
+    model: Any
+    bank: QuestionBank
+    yes_no: Any
+    query_head: Any
+    targets: QueryTargets | None
+    optimizer: Any
+    schedule: Any
+    parameters: list[Any]
 
-    with slot_colours(model, bank.scene_rgb[bank.scene[rows]]):
-        log_odds = score_questions(
-            model, features, index, bank.input_ids[rows], bank.attention_mask[rows], *yes_no
-        )
-    loss = torch.nn.functional.binary_cross_entropy_with_logits(log_odds, bank.labels[rows])
-    if query_head is not None and targets is not None:
-        loss = loss + targets.loss(query_head, features, images)
-    take_step(loss, optimizer, schedule, parameters)
-    accuracy = ((log_odds.detach() > 0).float() == bank.labels[rows]).float().mean()
-    return float(loss.detach()), float(accuracy)
+    @classmethod
+    def start(
+        cls,
+        model: Any,
+        bank: QuestionBank,
+        scenes: SceneSet,
+        yes_no: Any,
+        query_head: Any,
+        lr: float,
+        steps: int,
+    ) -> _QuestionSteps:
+        """Over the weights that require grad now (freeze what must stay fixed first)."""
+        parameters = [p for p in model.parameters() if p.requires_grad]
+        parameters += list(query_head.parameters()) if query_head is not None else []
+        targets = QueryTargets(scenes, model) if query_head is not None else None
+        optimizer = adamw(parameters, lr)
+        schedule = warmup_cosine(optimizer, steps)
+        return cls(model, bank, yes_no, query_head, targets, optimizer, schedule, parameters)
+
+    def step(self, features: Any, index: Any, rows: Any, images: Any) -> tuple[float, float]:
+        """One optimiser step on a batch of questions (plus the query-support loss when there is a
+        head); returns its loss and accuracy."""
+        import torch
+
+        from doremi_bt.vlm.detector import score_questions
+
+        bank = self.bank
+        with slot_colours(self.model, bank.scene_rgb[bank.scene[rows]]):
+            log_odds = score_questions(
+                self.model, features, index, bank.input_ids[rows], bank.attention_mask[rows], *self.yes_no
+            )
+        loss = torch.nn.functional.binary_cross_entropy_with_logits(log_odds, bank.labels[rows])
+        if self.query_head is not None and self.targets is not None:
+            loss = loss + self.targets.loss(self.query_head, features, images)
+        take_step(loss, self.optimizer, self.schedule, self.parameters)
+        accuracy = ((log_odds.detach() > 0).float() == bank.labels[rows]).float().mean()
+        return float(loss.detach()), float(accuracy)
 
 
 def train_language(
@@ -182,11 +204,9 @@ def train_language(
     cache = cached_vision_features(model, processor, scenes.images)
     log(f"cached vision features {tuple(cache.shape)}")
     query_head = query_support_head(model, config.seed) if with_query_head else None
-    targets = QueryTargets(scenes, model) if query_head is not None else None
-    parameters = [p for p in model.parameters() if p.requires_grad]
-    parameters += list(query_head.parameters()) if query_head is not None else []
-    optimizer = adamw(parameters, config.language_lr)
-    schedule = warmup_cosine(optimizer, config.language_steps)
+    question_steps = _QuestionSteps.start(
+        model, bank, scenes, yes_no, query_head, config.language_lr, config.language_steps
+    )
     rng = np.random.default_rng([config.seed, 2])
     progress = StepLog(log, "language", config.language_steps, config.log_every)
     for step in range(config.language_steps):
@@ -194,20 +214,7 @@ def train_language(
         scenes_in = bank.scene[rows]
         unique, index = torch.unique(scenes_in, return_inverse=True)
         features = image_features_from_vision(model, cache[unique].float())
-        loss, accuracy = _question_step(
-            model,
-            features,
-            index,
-            bank,
-            rows,
-            yes_no,
-            query_head,
-            targets,
-            unique,
-            optimizer,
-            schedule,
-            parameters,
-        )
+        loss, accuracy = question_steps.step(features, index, rows, unique)
         progress.add(step, loss, accuracy)
         if (step + 1) % config.checkpoint_every == 0:
             checkpoint(f"language step {step + 1}")
@@ -242,12 +249,7 @@ def train_joint(
     for row, scene in enumerate(bank.scene.tolist()):
         by_scene.setdefault(scene, []).append(row)
     scene_ids = np.array(sorted(by_scene))
-    parameters = [p for p in model.parameters() if p.requires_grad]
-    if query_head is not None:
-        parameters += list(query_head.parameters())
-    targets = QueryTargets(scenes, model) if query_head is not None else None
-    optimizer = adamw(parameters, lr)
-    schedule = warmup_cosine(optimizer, steps)
+    question_steps = _QuestionSteps.start(model, bank, scenes, yes_no, query_head, lr, steps)
     model.train()
     progress = StepLog(log, label, steps, log_every)
     for step in range(steps):
@@ -257,21 +259,7 @@ def train_joint(
         images, _ = shifted(scenes.images[chosen], scenes.masks[chosen], shift_px, rng)
         pixels = pixels_from_uint8(images, processor)
         features = model.get_image_features(pixel_values=pixels, return_dict=True)
-        shown = torch.from_numpy(chosen)
-        loss, accuracy = _question_step(
-            model,
-            features,
-            index,
-            bank,
-            rows,
-            yes_no,
-            query_head,
-            targets,
-            shown,
-            optimizer,
-            schedule,
-            parameters,
-        )
+        loss, accuracy = question_steps.step(features, index, rows, torch.from_numpy(chosen))
         progress.add(step, loss, accuracy)
         if checkpoint is not None and (step + 1) % checkpoint_every == 0:
             checkpoint(f"{label} step {step + 1}")
