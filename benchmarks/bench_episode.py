@@ -12,6 +12,9 @@ whose speed drifts slows all three alike:
 
 Speed is sim seconds per wall second over a round's episodes of a kind; the ratios divide the
 whole episodes' speed by the physics' of the same round; the medians over the rounds are printed.
+An episode's sim seconds are all the world simulated: the plan's time and the settling after it
+(the goal watched with the robot idle, ``settle_s``), which the record keeps apart
+(``exec_time_s``, ``settled_s``); the plan's share is printed beside.
 
 Run: .venv/bin/python benchmarks/bench_episode.py [--task stack] [--episodes 12] [--rounds 3]
 """
@@ -41,11 +44,12 @@ def physics_episode(world: ArmWorld, seed: int) -> tuple[float, float]:
 def whole_episode(
     args: argparse.Namespace, seed: int, worlds: WorldCache | None
 ) -> tuple[float, float, bool]:
-    """(sim s, wall s, success) of one whole episode, its world's reset or build timed."""
+    """(sim s, wall s, success, plan s) of one whole episode, its world's reset or build timed."""
     spec = RunSpec(task=args.task, strategy=args.strategy, detector=args.detector, seed=seed)
     start = time.perf_counter()
     record = run(spec, worlds=worlds)
-    return record.exec_time_s, time.perf_counter() - start, record.success
+    wall_s = time.perf_counter() - start
+    return record.exec_time_s + record.settled_s, wall_s, record.success, record.exec_time_s
 
 
 def main() -> None:
@@ -64,11 +68,13 @@ def main() -> None:
     rows: dict[str, list[float]] = {name: [] for name in names}  # sim-s per wall-s, per round
     ratios: dict[str, list[float]] = {"reused": [], "fresh": []}
     per_episode: dict[str, list[float]] = {"reused": [], "fresh": []}
+    plan_share: list[float] = []  # of the reused episodes' sim seconds: the plan's (not settling)
     successes = 0
     worlds = WorldCache()  # kept across the rounds, as a bench worker keeps it across its jobs
     with ArmWorld(ArmWorldConfig()) as physics_world:
         for _ in range(args.rounds):
             sums = {name: [0.0, 0.0] for name in names}  # [sim s, wall s]
+            plan_s = 0.0
             successes = 0
             # One episode of each kind in turn: a drift in the machine's speed slows all three alike.
             for seed in range(args.seed, args.seed + args.episodes):
@@ -76,12 +82,15 @@ def main() -> None:
                     if name == "physics":
                         sim_s, wall_s = physics_episode(physics_world, seed)
                     else:
-                        sim_s, wall_s, ok = whole_episode(args, seed, worlds if name == "reused" else None)
+                        kept = worlds if name == "reused" else None
+                        sim_s, wall_s, ok, plan = whole_episode(args, seed, kept)
                         successes += ok and name == "reused"
+                        plan_s += plan if name == "reused" else 0.0
                     sums[name][0] += sim_s
                     sums[name][1] += wall_s
             for name in names:
                 rows[name].append(sums[name][0] / sums[name][1])
+            plan_share.append(plan_s / sums["reused"][0])
             for name in ("reused", "fresh"):
                 ratios[name].append(rows[name][-1] / rows["physics"][-1])
                 per_episode[name].append(sums[name][1] / args.episodes * 1000)
@@ -98,6 +107,11 @@ def main() -> None:
             f"({statistics.median(per_episode[name]):.0f} ms per episode; ratios per round: "
             f"{', '.join(f'{r:.2f}' for r in ratios[name])})"
         )
+    share = statistics.median(plan_share)
+    print(
+        f"  of an episode's sim seconds {share:.0%} are the plan's, the rest settling; counting the plan's "
+        f"alone, the reused world's ratio would read {share * statistics.median(ratios['reused']):.2f}x"
+    )
 
 
 if __name__ == "__main__":

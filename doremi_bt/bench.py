@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from doremi_bt import defaults
+from doremi_bt.bench_ray import run_on_ray
 from doremi_bt.bench_safety import check_ray_address, die_with_parent
 from doremi_bt.detector import ConfusionRates
 from doremi_bt.errors import ConfigError
@@ -371,39 +372,6 @@ def _run_in_processes(jobs: list[Job], workers: int, sink: Callable[[dict[str, A
                             sink(_error_row(job, "a worker process died while running this episode"))
 
 
-def _run_on_ray(
-    jobs: list[Job], workers: int, address: str | None, sink: Callable[[dict[str, Any]], None]
-) -> None:
-    try:
-        import ray
-    except ImportError as error:
-        raise ConfigError("--backend ray needs the 'ray' package (pip install ray)") from error
-    started_here = not ray.is_initialized()
-    if started_here:
-        options: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}
-        if address:
-            try:
-                ray.init(address=address, **options)
-            except (ConnectionError, RuntimeError, ValueError) as error:  # reachable, but not Ray
-                raise ConfigError(f"cannot connect to the Ray cluster at {address!r}: {error}") from None
-        else:  # a local Ray instance with one CPU per worker
-            ray.init(num_cpus=workers, **options)
-    try:
-        remote = ray.remote(run_job)
-        futures = {remote.remote(job): job for job in jobs}
-        pending = list(futures)
-        while pending:
-            finished, pending = ray.wait(pending, num_returns=1)
-            for ref in finished:
-                try:
-                    sink(ray.get(ref))
-                except Exception as error:  # a worker that died, or a task Ray could not run
-                    sink(_error_row(futures[ref], f"ray: {type(error).__name__}: {error}"))
-    finally:
-        if started_here:
-            ray.shutdown()
-
-
 def _error_row(job: Job, message: str) -> dict[str, Any]:
     row: dict[str, Any] = {name: "" for name in ROW_FIELDS}
     row.update(zip(KEY_FIELDS, job.key, strict=True))
@@ -450,7 +418,7 @@ def run_sweep(
         if not todo:
             pass
         elif backend == "ray":
-            _run_on_ray(todo, workers, address, record)
+            run_on_ray(todo, workers, address, run_job, record, _error_row)
         elif workers == 1:
             for job in todo:
                 record(run_job(job))

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
+from functools import lru_cache
 
 from doremi_bt.errors import PlanParseError
 
@@ -80,6 +81,7 @@ def sentence_key(sentence: str) -> Fact | str:
     return parse_fact(sentence) or " ".join(sentence.strip().rstrip(".").lower().split())
 
 
+@lru_cache(maxsize=4096)  # a Fact is frozen; the loop reads the same few sentences every step
 def parse_fact(sentence: str) -> Fact | None:
     """The fact a sentence states, or ``None`` when it is outside the grammar."""
     text = " ".join(sentence.strip().rstrip(".").lower().split())

@@ -147,6 +147,20 @@ def build_scene(
     return ArmScene(robot, tip, joints, bodies, body_to_block)
 
 
+def place_layout(cid: int, scene: ArmScene, layout: Layout) -> None:
+    """Move the scene's fixture and blocks, at rest, to ``layout`` (a kept scene's new episode)."""
+    for name, body in scene.bodies.items():
+        if name == FIXTURE_NAME:
+            x, y = layout[name]
+            position, yaw = (x, y, FIXTURE_THICKNESS_M / 2), 0.0
+        else:
+            x, y, yaw = layout[name]
+            position = (x, y, BLOCK_HALF_M)
+        orientation = p.getQuaternionFromEuler((0.0, 0.0, yaw), physicsClientId=cid)
+        p.resetBasePositionAndOrientation(body, position, orientation, physicsClientId=cid)
+        p.resetBaseVelocity(body, (0, 0, 0), (0, 0, 0), physicsClientId=cid)
+
+
 def _find_joints(cid: int, robot: int, assets: RobotAssets) -> tuple[int, tuple[int, ...]]:
     """The suction-tip link and the six arm joints (in the assets' order) of the loaded UR5."""
     tip = -1

@@ -49,7 +49,13 @@ from robots.arm_config import (
     ArmWorldConfig,
 )
 from robots.arm_knocks import Knock, fire_knock, tower_of
-from robots.arm_scene_builder import ArmScene, build_scene, configure_physics, sample_layout
+from robots.arm_scene_builder import (
+    ArmScene,
+    build_scene,
+    configure_physics,
+    place_layout,
+    sample_layout,
+)
 from robots.arm_suction import SuctionCup
 from robots.assets import ur5_assets
 from robots.ik import IKSolver, Pose, make_ik
@@ -104,6 +110,7 @@ class ArmWorld(PybulletWorld[_ArmStreams]):
         self._object_names = self._block_names + ((FIXTURE_NAME,) if self.config.fixture else ())
         self._known = frozenset(self._object_names)
         self._scene = ArmScene()
+        self._built_state: int | None = None  # pybullet's saved state of the built scene
         self._camera = CameraView(
             CAMERA_EYE_M, CAMERA_TARGET_M, CAMERA_FOV_DEG, 0.05, 5.0, self.config.camera_size_px
         )
@@ -145,15 +152,28 @@ class ArmWorld(PybulletWorld[_ArmStreams]):
         return self.config.control_dt_s
 
     def reset(self, rng: np.random.Generator) -> None:
-        """Rebuild the scene with a random layout drawn from ``rng``; arm at :data:`HOME_Q`."""
+        """A new scene with a random layout drawn from ``rng``; arm at :data:`HOME_Q`.
+
+        The first reset builds the scene and keeps its state; a later one restores that state and
+        moves the objects to the new layout. Both end in the same state, to the byte (a built
+        scene is moved to its layout too), and restoring skips the URDF loads that were a tenth of
+        a reused world's episode."""
         streams = self._spawn_streams(rng, _ArmStreams)
-        with self._rebuilding():
-            configure_physics(self._cid)
-            layout = sample_layout(streams.layout, self._block_names, self.config.fixture)
-            self._scene = build_scene(
-                self._cid, self._assets, self._block_names, self.config.block_colors, layout
-            )
-            self._start_episode()
+        layout = sample_layout(streams.layout, self._block_names, self.config.fixture)
+        cid = self._cid
+        if self._built_state is None:
+            with self._rebuilding():
+                configure_physics(cid)
+                colours = self.config.block_colors
+                self._scene = build_scene(cid, self._assets, self._block_names, colours, layout)
+            self._built_state = p.saveState(physicsClientId=cid)
+        else:
+            self._suction.release()  # its constraint is not part of the saved state
+            for name, color in zip(self._block_names, self.config.block_colors, strict=True):
+                p.changeVisualShape(self._body(name), -1, rgbaColor=BLOCK_COLORS[color], physicsClientId=cid)
+            p.restoreState(stateId=self._built_state, physicsClientId=cid)
+        place_layout(cid, self._scene, layout)
+        self._start_episode()
 
     def describable_constraints(self) -> tuple[Constraint, ...]:
         """What a scene description states of each block (Inner Monologue's "Scene: ..."): whether
@@ -352,7 +372,8 @@ class ArmWorld(PybulletWorld[_ArmStreams]):
         pose = self._poses.get(name)
         if pose is None:
             pos, orn = p.getBasePositionAndOrientation(self._body(name), physicsClientId=self._cid)
-            pose = self._poses[name] = Pose(np.array(pos), np.array(orn))
+            rotation = np.reshape(p.getMatrixFromQuaternion(orn), (3, 3))  # pybullet's: 20x faster
+            pose = self._poses[name] = Pose(np.array(pos), rotation)
         return pose
 
     def set_object_pose(self, name: str, position_m: np.ndarray, orientation_xyzw: np.ndarray) -> None:

@@ -5,6 +5,8 @@ These are what the oracle detector answers with; a VLM answers the same question
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from robots.arm_world import BLOCK_HALF_M, FIXTURE_HALF_M, FIXTURE_NAME, FIXTURE_TOP_Z_M, ArmWorld
@@ -41,9 +43,11 @@ def on(world: ArmWorld, a: str, b: str) -> bool:
         return in_fixture(world, a)
     if a == b or not world.is_block(a) or world.held_object() == a:
         return False
-    pa, pb = world.object_position(a), world.object_position(b)
-    if np.linalg.norm(pa[:2] - pb[:2]) > ON_XY_TOL_M:
+    # Read-only poses, not copies, and float arithmetic: the ground truth asks this every step.
+    ax, ay, az = (float(v) for v in world.object_pose(a).position)
+    bx, by, bz = (float(v) for v in world.object_pose(b).position)
+    if math.hypot(ax - bx, ay - by) > ON_XY_TOL_M:
         return False
-    if pa[2] <= pb[2] + BLOCK_HALF_M:  # a's centre must be above b's centre by more than half a block
+    if az <= bz + BLOCK_HALF_M:  # a's centre must be above b's centre by more than half a block
         return False
     return abs(world.bottom_z(a) - world.top_z(b)) <= ON_Z_TOL_M
