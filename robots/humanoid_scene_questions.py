@@ -222,10 +222,10 @@ def label_questions(
     return picked
 
 
-def hidden_objects(world: HumanoidWorld, view: CameraView, min_pixels: int = 4) -> frozenset[str]:
-    """The world's objects the view shows fewer than ``min_pixels`` of."""
-    ids = world._render_view_body_ids(view)
-    counts = dict(zip(*np.unique(ids, return_counts=True), strict=True))
+def hidden_objects(world: HumanoidWorld, body_ids: np.ndarray, min_pixels: int = 4) -> frozenset[str]:
+    """The world's objects that a view whose pixels show ``body_ids`` shows fewer than
+    ``min_pixels`` of."""
+    counts = dict(zip(*np.unique(body_ids, return_counts=True), strict=True))
     bodies = {name: world._objects[name].body for name in world.object_names()}  # no public body ids
     return frozenset(name for name, body in bodies.items() if counts.get(body, 0) < min_pixels)
 

@@ -17,7 +17,9 @@ that camera's sentences only, as the loop shows each sentence its own camera.
 Episode frames (:class:`HumanoidEpisodeFrames`) are the detector queries of DoReMi episodes of the
 three tasks (oracle detector, drops and pick failures on), each kept with some probability and
 rendered from the camera its questions need. Every label is the humanoid oracle's
-(``robots.humanoid_scene_questions``); masks are -1 and supports 0 (arm-only stage-1 targets).
+(``robots.humanoid_scene_questions``). Each image also carries object-level targets
+(``robots.humanoid_object_masks``): which food or box each pixel shows, and where each object is;
+the arm's masks are -1 and supports 0.
 
 Question kinds are ``"<task>:<what>"``, e.g. ``"move-box:holding"`` (see ``KINDS``).
 """
@@ -34,6 +36,7 @@ import pybullet as p
 from doremi_bt.detector import RecordingDetector
 from doremi_bt.errors import ConfigError
 from doremi_bt.vlm.dataset import COLORS, SPLIT_SEED_OFFSET, DatasetConfig, Question, SceneSet
+from robots.humanoid_object_masks import object_mask, object_roles
 from robots.humanoid_scene_questions import (
     BOX_DESTINATION,
     COURSE,
@@ -94,6 +97,16 @@ class HumanoidFrame:
     questions: list[Question]
     jittered: bool
     source: str
+    object_mask: np.ndarray  # (H, W) int8, robots.humanoid_object_masks
+    object_roles: np.ndarray  # (len(MASK_OBJECTS),) int8
+
+
+def _seen(world: HumanoidWorld, view: Any, camera: str) -> tuple[frozenset[str], np.ndarray]:
+    """(the objects the view hides, its object mask); the head camera looks ahead at walls only."""
+    if camera == "head":
+        return frozenset(), np.full((view.size_px, view.size_px), -1, dtype=np.int8)
+    body_ids = world._render_view_body_ids(view)
+    return hidden_objects(world, body_ids), object_mask(world, body_ids)
 
 
 @dataclass
@@ -299,12 +312,12 @@ class RandomHumanoidScenes:
             candidates.append((f"{family}:standing", STANDING))
         jitter = draw_jitter(streams.jitter) if streams.jitter.random() < self.config.camera_jitter else None
         view = camera_view(self.world, camera, self.config.image_size_px, jitter, place)
-        hidden = hidden_objects(self.world, view) if camera != "head" else frozenset()
+        hidden, mask = _seen(self.world, view, camera)
         questions = label_questions(
             self.world, index, candidates, streams.questions, self.config.questions_per_scene, hidden=hidden
         )
         image = self.world._render_view_rgb(view)
-        return HumanoidFrame(image, questions, jitter is not None, "scene")
+        return HumanoidFrame(image, questions, jitter is not None, "scene", mask, object_roles(self.world))
 
     def _pick_view(self, family: str, table: str, rng: np.random.Generator) -> tuple[str, str | None]:
         """(camera, place aimed at) that shows this layout (see ``VIEW_SHARES``)."""
@@ -375,7 +388,7 @@ class HumanoidEpisodeFrames:
                     else None
                 )
                 view = camera_view(world, camera, size, jitter, place)
-                hidden = hidden_objects(world, view) if camera != "head" else frozenset()
+                hidden, mask = _seen(world, view, camera)
                 per_scene = self.config.questions_per_scene
                 questions = label_questions(
                     world, index, candidates, streams.questions, per_scene, mine, hidden
@@ -383,7 +396,9 @@ class HumanoidEpisodeFrames:
                 if not questions:
                     continue
                 image = world._render_view_rgb(view)
-                frames.append(HumanoidFrame(image, questions, jitter is not None, "episode"))
+                frames.append(
+                    HumanoidFrame(image, questions, jitter is not None, "episode", mask, object_roles(world))
+                )
 
         while len(frames) < count:
             spec = self._spec()
@@ -425,4 +440,6 @@ def generate_humanoid_scenes(config: DatasetConfig) -> SceneSet:
         config,
         np.array([f.source for f in frames]),
         jittered=np.array([f.jittered for f in frames], dtype=bool),
+        object_masks=np.stack([f.object_mask for f in frames]),
+        object_roles=np.stack([f.object_roles for f in frames]),
     )

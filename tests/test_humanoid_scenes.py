@@ -13,6 +13,7 @@ from doremi_bt.errors import ConfigError
 from doremi_bt.vlm.dataset import DatasetConfig, SceneSet, generate_scenes
 from robots import humanoid_predicates as predicates
 from robots.humanoid_scene_questions import CAMERA_OF_KIND, KINDS
+from robots.humanoid_object_masks import MASK_OBJECTS, ROLES
 from robots.humanoid_scenes import RandomHumanoidScenes, generate_humanoid_scenes
 from robots.humanoid_views import place_of_sentence
 from trees.humanoid_planner import NO_OBSTACLE, NOT_ON_SIDE, STANDING
@@ -34,6 +35,8 @@ def test_same_config_gives_the_same_images_and_questions(small_set: SceneSet) ->
 def test_shapes_and_arm_only_targets(small_set: SceneSet) -> None:
     assert small_set.images.shape == (9, SIZE, SIZE, 3) and small_set.images.dtype == np.uint8
     assert (small_set.masks == -1).all() and (small_set.supports == 0).all()
+    assert small_set.object_masks is not None and small_set.object_masks.shape == (9, SIZE, SIZE)
+    assert small_set.object_roles is not None and small_set.object_roles.shape == (9, len(MASK_OBJECTS))
     assert list(small_set.sources) == ["scene"] * 9
     assert {q.kind for q in small_set.questions} <= set(KINDS)
     # every image asks about one camera's kinds only (it is rendered from that camera), and a
@@ -156,6 +159,34 @@ def test_splits_are_disjoint() -> None:
     heldout = generate_humanoid_scenes(DatasetConfig(scenes=3, image_size_px=SIZE, seed=0, split="heldout"))
     for image in heldout.images:
         assert not any(np.array_equal(image, other) for other in train.images)
+
+
+def test_object_targets_agree_with_the_answers_and_survive_saving(tmp_path) -> None:
+    scene_set = generate_humanoid_scenes(DatasetConfig(scenes=36, image_size_px=64, seed=4))
+    assert scene_set.object_masks is not None and scene_set.object_roles is not None
+    checked = 0
+    for q in scene_set.questions:
+        mask, roles = scene_set.object_masks[q.scene], scene_set.object_roles[q.scene]
+        if q.kind.endswith(":holding") and q.label:
+            name = q.text.removeprefix("The robot is holding the ")
+            assert roles[MASK_OBJECTS.index(name)] == ROLES.index("held")
+            assert (mask == MASK_OBJECTS.index(name)).sum() > 20  # the hands view shows the load
+            checked += 1
+        elif q.kind.endswith(":on_table"):
+            name, place = q.text.removeprefix("The ").split(" is on the ")
+            assert (roles[MASK_OBJECTS.index(name)] == ROLES.index(place)) == q.label
+            checked += 1
+    assert checked >= 10
+    assert (
+        scene_set.object_masks[[q.scene for q in scene_set.questions if "obstacle" in q.text]] == -1
+    ).all()
+    again = SceneSet.load(scene_set.save(tmp_path / "set.npz"))
+    assert np.array_equal(again.object_masks, scene_set.object_masks)  # type: ignore[arg-type]
+    assert np.array_equal(again.object_roles, scene_set.object_roles)  # type: ignore[arg-type]
+    part = again.take([3, 1], [])
+    assert np.array_equal(part.object_masks, scene_set.object_masks[[3, 1]])  # type: ignore[arg-type]
+    both = SceneSet.concatenate([again, part])
+    assert both.object_roles is not None and len(both.object_roles) == 38
 
 
 def test_episode_frames_come_from_running_episodes() -> None:

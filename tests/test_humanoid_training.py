@@ -68,9 +68,11 @@ def test_a_set_without_object_masks_teaches_the_tower_its_question_sentences(
     lines: list[str] = []
     out = train(tiny_config(TrainConfig(str(humanoid_set), str(tmp_path / "model"))), echo=lines.append)
     log = "\n".join(lines)
-    assert "question sentences (no object masks" in log and "(sentence head)" in log
+    assert "question sentences (no block masks" in log and "(sentence head)" in log
+    assert "with object targets: 9 objects" in log  # the humanoid set's per-patch object head
     assert "vision step 3/3" in log and "role accuracy" not in log  # not the arm's per-patch stage
-    assert "no query head" in log and "cached vision features" in log and "language step 3/3" in log
+    assert "query head is taught each asked sentence" in log and "cached vision features" in log
+    assert "language step 3/3" in log
     assert "joint step 2/2" in log and "box" in log.split("vocabulary:")[1].splitlines()[0]
     assert json.loads((out / "training.json").read_text())["stage"] == "done"
     assert not (out / "colour_words.safetensors").exists()  # no colour-word network for these sets

@@ -103,7 +103,10 @@ class SceneSet:
     """Images (N, H, W, 3) uint8, object masks (N, H, W) int8, support classes (N, len(COLORS)),
     the questions on them, and where each image came from. A mask pixel is the index of the
     block's slot in ``COLORS``, ``len(COLORS)`` for the fixture, or -1. Per image, too: each
-    slot's drawn colour (N, len(COLORS), 3), whether the camera was moved, and the palette."""
+    slot's drawn colour (N, len(COLORS), 3), whether the camera was moved, and the palette.
+    A humanoid set holds its own object targets instead (``robots.humanoid_object_masks``): per
+    pixel the index of the food or box it shows or -1 (N, H, W), and each object's role (N, K);
+    None in an arm set."""
 
     images: np.ndarray
     masks: np.ndarray
@@ -114,6 +117,8 @@ class SceneSet:
     block_rgb: np.ndarray | None = None  # None: every slot in its named colour
     jittered: np.ndarray | None = None  # None: no camera moved
     palettes: np.ndarray | None = None  # per image, one of IMAGE_PALETTES; None: all "named"
+    object_masks: np.ndarray | None = None
+    object_roles: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         count = len(self.images)
@@ -127,6 +132,26 @@ class SceneSet:
 
     def source_of(self, scene: int) -> str:
         return str(self.sources[scene])
+
+    def take(self, scene_ids: list[int], questions: list[Question]) -> SceneSet:
+        """The images ``scene_ids`` (in that order) with ``questions``, already renumbered to them."""
+        rows = np.asarray(scene_ids, dtype=np.int64)
+        optional = {
+            name: None if getattr(self, name) is None else getattr(self, name)[rows]
+            for name in ("object_masks", "object_roles")
+        }
+        return SceneSet(
+            self.images[rows],
+            self.masks[rows],
+            self.supports[rows],
+            questions,
+            self.config,
+            self.sources[rows],
+            np.asarray(self.block_rgb)[rows],
+            np.asarray(self.jittered)[rows],
+            np.asarray(self.palettes)[rows],
+            **optional,
+        )
 
     def save(self, path: str | Path) -> Path:
         out = Path(path)
@@ -146,6 +171,11 @@ class SceneSet:
             jittered=np.asarray(self.jittered),
             palettes=np.asarray(self.palettes),
             config=np.array(json.dumps(asdict(self.config))),
+            **{
+                name: value
+                for name in ("object_masks", "object_roles")
+                if (value := getattr(self, name)) is not None
+            },
         )
         return out
 
@@ -164,6 +194,7 @@ class SceneSet:
         for part in parts:
             questions += [replace(q, scene=q.scene + offset) for q in part.questions]
             offset += len(part.images)
+        objects = all(part.object_masks is not None for part in parts)  # a humanoid set's targets
         return cls(
             np.concatenate([part.images for part in parts]),
             np.concatenate([part.masks for part in parts]),
@@ -174,6 +205,8 @@ class SceneSet:
             np.concatenate([part.block_rgb for part in parts]),  # type: ignore[misc]
             np.concatenate([part.jittered for part in parts]),  # type: ignore[misc]
             np.concatenate([part.palettes for part in parts]),  # type: ignore[misc]
+            np.concatenate([part.object_masks for part in parts]) if objects else None,  # type: ignore[misc]
+            np.concatenate([part.object_roles for part in parts]) if objects else None,  # type: ignore[misc]
         )
 
     @classmethod
@@ -210,7 +243,8 @@ class SceneSet:
             # sets written before loop frames existed hold random layouts only
             sources = data["sources"] if "sources" in data.files else np.full(len(images), "scene")
             # sets written before palettes and camera jitter hold named colours and a fixed camera
-            extra = {k: data[k] for k in ("block_rgb", "jittered", "palettes") if k in data.files}
+            optional = ("block_rgb", "jittered", "palettes", "object_masks", "object_roles")
+            extra = {k: data[k] for k in optional if k in data.files}
             return cls(images, data["masks"], data["supports"], questions, config, sources, **extra)
         except (KeyError, ValueError, TypeError, OSError) as error:
             raise ConfigError(

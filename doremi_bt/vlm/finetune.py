@@ -92,17 +92,7 @@ def _keep(scenes: SceneSet, rows: list[int]) -> SceneSet:
     scene_ids = sorted({scenes.questions[i].scene for i in chosen})
     remap = {s: k for k, s in enumerate(scene_ids)}
     questions = [replace(scenes.questions[i], scene=remap[scenes.questions[i].scene]) for i in chosen]
-    return SceneSet(
-        scenes.images[scene_ids],
-        scenes.masks[scene_ids],
-        scenes.supports[scene_ids],
-        questions,
-        scenes.config,
-        scenes.sources[scene_ids],
-        scenes.block_rgb[scene_ids],  # type: ignore[index]
-        scenes.jittered[scene_ids],  # type: ignore[index]
-        scenes.palettes[scene_ids],  # type: ignore[index]
-    )
+    return scenes.take(scene_ids, questions)
 
 
 def _seed_lora(model: Any, generator: Any) -> None:

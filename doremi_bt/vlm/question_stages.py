@@ -9,7 +9,10 @@
 
 An auxiliary head makes query token k describe the k-th block from the left (its colour, what
 it rests on, the colour under it), so the image side is organised by object, not by colour name.
-Slot words in the questions stand for the colours drawn on their image (``colour_words``).
+Slot words in the questions stand for the colours drawn on their image (``colour_words``). A set
+without block slots (the humanoid's) teaches the query tokens every asked sentence's answer
+instead (``SentenceTargets``): without it the 8 tokens kept too little of what the tower sees
+(a probe read "the X is on the Y" at 88.6% from the tower's features, 76.5% from the tokens).
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from doremi_bt.vlm.dataset import COLORS, SceneSet
 from doremi_bt.vlm.optim import StepLog, adamw, seeded_head, take_step, warmup_cosine
 from doremi_bt.vlm.pixels import pixels_from_uint8
 from doremi_bt.vlm.prompt import encode_questions, question_for
+from doremi_bt.vlm.sentence_stage import pooled_logits, sentence_targets
 from doremi_bt.vlm.train_config import TrainConfig
 from doremi_bt.vlm.vision_stage import ROLES, describe_loss, role_targets, shifted, slot_colour
 
@@ -125,10 +129,49 @@ class QueryTargets:
         return loss + alignment_loss(self.model, tokens, own, order >= 0)
 
 
-def query_support_head(model: Any, seed: int) -> Any:
+class SentenceTargets:
+    """What the query tokens are taught on a set without block slots: each asked sentence's
+    answer, read by a per-sentence head pooled over the tokens (as stage 1 reads the tower)."""
+
+    def __init__(self, scenes: SceneSet) -> None:
+        import torch
+
+        self.sentences, targets = sentence_targets(scenes)
+        self.targets = torch.from_numpy(targets.astype(np.float32))
+
+    def loss(self, head: Any, features: Any, images: Any) -> Any:
+        import torch
+
+        logits = pooled_logits(head, features.qformer_outputs[0])
+        wanted = self.targets[images]
+        asked = wanted >= 0
+        return torch.nn.functional.binary_cross_entropy_with_logits(logits[asked], wanted[asked])
+
+
+@dataclass
+class QueryHead:
+    """The query tokens' auxiliary head and what it is taught."""
+
+    head: Any
+    targets: QueryTargets | SentenceTargets
+
+    def loss(self, features: Any, images: Any) -> Any:
+        return self.targets.loss(self.head, features, images)
+
+    def parameters(self) -> list[Any]:
+        return list(self.head.parameters())
+
+
+def query_support_head(model: Any, scenes: SceneSet, seed: int, block_slots: bool) -> QueryHead | None:
+    """The auxiliary head of the query tokens: per block slot (an arm set), per sentence (a set
+    without block slots), or None (too few query tokens for one per block)."""
+    hidden = model.config.qformer_config.hidden_size
+    if not block_slots:
+        targets = SentenceTargets(scenes)
+        return QueryHead(seeded_head(hidden, len(targets.sentences), seed + 2), targets)
     if model.config.num_query_tokens < len(COLORS):
         return None  # too few query tokens for one per block: no auxiliary loss
-    return seeded_head(model.config.qformer_config.hidden_size, 3 + len(ROLES) + 3, seed + 2)
+    return QueryHead(seeded_head(hidden, 3 + len(ROLES) + 3, seed + 2), QueryTargets(scenes, model))
 
 
 @dataclass
@@ -139,8 +182,7 @@ class _QuestionSteps:
     model: Any
     bank: QuestionBank
     yes_no: Any
-    query_head: Any
-    targets: QueryTargets | None
+    query_head: QueryHead | None
     optimizer: Any
     schedule: Any
     parameters: list[Any]
@@ -150,19 +192,17 @@ class _QuestionSteps:
         cls,
         model: Any,
         bank: QuestionBank,
-        scenes: SceneSet,
         yes_no: Any,
-        query_head: Any,
+        query_head: QueryHead | None,
         lr: float,
         steps: int,
     ) -> _QuestionSteps:
         """Over the weights that require grad now (freeze what must stay fixed first)."""
         parameters = [p for p in model.parameters() if p.requires_grad]
-        parameters += list(query_head.parameters()) if query_head is not None else []
-        targets = QueryTargets(scenes, model) if query_head is not None else None
+        parameters += query_head.parameters() if query_head is not None else []
         optimizer = adamw(parameters, lr)
         schedule = warmup_cosine(optimizer, steps)
-        return cls(model, bank, yes_no, query_head, targets, optimizer, schedule, parameters)
+        return cls(model, bank, yes_no, query_head, optimizer, schedule, parameters)
 
     def step(self, features: Any, index: Any, rows: Any, images: Any) -> tuple[float, float]:
         """One optimiser step on a batch of questions (plus the query-support loss when there is a
@@ -177,8 +217,8 @@ class _QuestionSteps:
                 self.model, features, index, bank.input_ids[rows], bank.attention_mask[rows], *self.yes_no
             )
         loss = torch.nn.functional.binary_cross_entropy_with_logits(log_odds, bank.labels[rows])
-        if self.query_head is not None and self.targets is not None:
-            loss = loss + self.targets.loss(self.query_head, features, images)
+        if self.query_head is not None:
+            loss = loss + self.query_head.loss(features, images)
         take_step(loss, self.optimizer, self.schedule, self.parameters)
         accuracy = ((log_odds.detach() > 0).float() == bank.labels[rows]).float().mean()
         return float(loss.detach()), float(accuracy)
@@ -193,19 +233,19 @@ def train_language(
     log: Callable[[str], None],
     yes_no: tuple[list[int], list[int]],
     checkpoint: Callable[[str], None],
-    with_query_head: bool = True,
-) -> Any:
-    """Stage 2 with the vision tower frozen; returns the auxiliary query head (or None: not
-    wanted, a set without block slots, or too few query tokens) for stage 3."""
+    block_slots: bool = True,
+) -> QueryHead | None:
+    """Stage 2 with the vision tower frozen; returns the auxiliary query head (per block slot
+    where the set has them, else per sentence; None with too few query tokens) for stage 3."""
     import torch
 
     for parameter in model.vision_model.parameters():
         parameter.requires_grad_(False)
     cache = cached_vision_features(model, processor, scenes.images)
     log(f"cached vision features {tuple(cache.shape)}")
-    query_head = query_support_head(model, config.seed) if with_query_head else None
+    query_head = query_support_head(model, scenes, config.seed, block_slots)
     question_steps = _QuestionSteps.start(
-        model, bank, scenes, yes_no, query_head, config.language_lr, config.language_steps
+        model, bank, yes_no, query_head, config.language_lr, config.language_steps
     )
     rng = np.random.default_rng([config.seed, 2])
     progress = StepLog(log, "language", config.language_steps, config.log_every)
@@ -238,7 +278,7 @@ def train_joint(
     log_every: int = 100,
     checkpoint: Callable[[str], None] | None = None,
     checkpoint_every: int = 1000,
-    query_head: Any = None,
+    query_head: QueryHead | None = None,
     shift_px: int = 0,
 ) -> None:
     """End-to-end steps: ``batch_images`` images, all their questions, one vision pass per image
@@ -249,7 +289,7 @@ def train_joint(
     for row, scene in enumerate(bank.scene.tolist()):
         by_scene.setdefault(scene, []).append(row)
     scene_ids = np.array(sorted(by_scene))
-    question_steps = _QuestionSteps.start(model, bank, scenes, yes_no, query_head, lr, steps)
+    question_steps = _QuestionSteps.start(model, bank, yes_no, query_head, lr, steps)
     model.train()
     progress = StepLog(log, label, steps, log_every)
     for step in range(steps):

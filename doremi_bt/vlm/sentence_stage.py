@@ -8,7 +8,11 @@ the image's tokens by a soft maximum (so a small object's few patches can carry 
 the side of an obstacle stays readable), and is taught the labels of the images that were asked
 it. Without this stage the tower learns only through the language model, whose first thousand
 steps learn each question's prior (measured: answers constant per question kind, 78.6% held-out).
-The head is dropped afterwards; stages 2 and 3 then run as for an arm set.
+Where the set carries object targets (``SceneSet.object_masks``), a second per-patch head is
+taught beside it what every sentence shares: which food or box the patch shows, and whether that
+object is held, on the floor or on which place. A sentence output alone learnt each food-place
+pair from its own few hundred images. The heads are dropped afterwards; stages 2 and 3 then run as
+for an arm set.
 """
 
 from __future__ import annotations
@@ -23,7 +27,7 @@ from doremi_bt.vlm.dataset import SceneSet
 from doremi_bt.vlm.optim import StepLog, adamw, seeded_head, take_step, warmup_cosine
 from doremi_bt.vlm.pixels import pixels_from_uint8
 from doremi_bt.vlm.train_config import TrainConfig
-from doremi_bt.vlm.vision_stage import shifted
+from doremi_bt.vlm.vision_stage import patch_targets, shifted
 
 
 def sentence_targets(scenes: SceneSet) -> tuple[list[str], np.ndarray]:
@@ -44,6 +48,26 @@ def pooled_logits(head: Any, tokens: Any) -> Any:
     return torch.logsumexp(head(tokens), dim=1) - math.log(tokens.shape[1])
 
 
+def object_loss(head: Any, patches: Any, masks: Any, roles: Any, patch_px: int) -> tuple[Any, Any]:
+    """Loss of the per-patch object head on patch tokens (B, P, H): which objects each patch
+    shows (masks (B, H, W), object index or -1) and the role of its dominant object (roles
+    (B, K), -1 unknown); returns the loss and the role accuracy."""
+    import torch
+
+    objects = roles.shape[1]
+    logits = head(patches)
+    presence, dominant = patch_targets(masks, patch_px, objects)
+    shown = presence[..., :objects]  # patch_targets' last column is the arm's fixture
+    loss = torch.nn.functional.binary_cross_entropy_with_logits(logits[..., :objects], shown)
+    role = torch.gather(roles, 1, dominant.clamp(min=0)).masked_fill(dominant < 0, -1)
+    valid = role >= 0
+    if not bool(valid.any()):
+        return loss, torch.tensor(float("nan"))
+    role_logits = logits[..., objects:][valid]
+    loss = loss + torch.nn.functional.cross_entropy(role_logits, role[valid])
+    return loss, (role_logits.argmax(-1) == role[valid]).float().mean()
+
+
 def train_vision_on_sentences(
     model: Any, processor: Any, scenes: SceneSet, config: TrainConfig, log: Callable[[str], None]
 ) -> None:
@@ -54,22 +78,37 @@ def train_vision_on_sentences(
     sentences, targets = sentence_targets(scenes)
     head = seeded_head(vision.config.hidden_size, len(sentences), config.seed + 1)
     parameters = [*vision.parameters(), *head.parameters()]
+    object_head = None
+    if scenes.object_masks is not None and scenes.object_roles is not None:
+        roles = torch.from_numpy(scenes.object_roles.astype(np.int64))
+        role_classes = max(int(roles.max()) + 1, 1)  # the head is dropped: the set's roles suffice
+        outputs = roles.shape[1] + role_classes
+        object_head = seeded_head(vision.config.hidden_size, outputs, config.seed + 2)
+        parameters += list(object_head.parameters())
+        log(f"with object targets: {roles.shape[1]} objects, {role_classes} roles per patch")
     optimizer = adamw(parameters, config.vision_lr)
     schedule = warmup_cosine(optimizer, config.vision_steps)
     rng = np.random.default_rng([config.seed, 1])
-    log(f"vision stage on {len(sentences)} question sentences (no object masks in the set)")
+    log(f"vision stage on {len(sentences)} question sentences (no block masks in the set)")
     vision.train()
     progress = StepLog(
         log, "vision", config.vision_steps, config.log_every, "answer accuracy", " (sentence head)"
     )
     for step in range(config.vision_steps):
         batch = rng.integers(0, len(scenes.images), size=config.batch_images)
-        images, _ = shifted(scenes.images[batch], scenes.masks[batch], config.shift_px, rng)
+        masks = scenes.masks if scenes.object_masks is None else scenes.object_masks
+        images, batch_masks = shifted(scenes.images[batch], masks[batch], config.shift_px, rng)
         tokens = vision(pixel_values=pixels_from_uint8(images, processor)).last_hidden_state
         logits = pooled_logits(head, tokens)
         wanted = torch.from_numpy(targets[batch].astype(np.float32))
         asked = wanted >= 0
         loss = torch.nn.functional.binary_cross_entropy_with_logits(logits[asked], wanted[asked])
+        if object_head is not None:
+            patch_px = vision.config.patch_size
+            extra, _ = object_loss(
+                object_head, tokens[:, 1:], torch.from_numpy(batch_masks), roles[batch], patch_px
+            )
+            loss = loss + extra
         take_step(loss, optimizer, schedule, parameters)
         accuracy = ((logits.detach()[asked] > 0).float() == wanted[asked]).float().mean()
         progress.add(step, float(loss.detach()), float(accuracy))

@@ -9,10 +9,10 @@
 3. **Joint**: everything is tuned together at a low rate, several questions sharing each image's
    vision pass.
 
-A set without object masks (the humanoid's: every mask pixel -1, every support "absent") has no
-per-patch targets and nothing for the query head: its stage 1 teaches the tower the answers to the
-set's question sentences instead (``doremi_bt.vlm.sentence_stage``), and stage 2 runs without the
-query head (see :func:`has_object_masks`). Its question words that the arm
+A set without block masks (the humanoid's: every mask pixel -1, every support "absent") has no
+block slots: its stage 1 teaches the tower the answers to the set's question sentences and its
+own object targets instead (``doremi_bt.vlm.sentence_stage``), and the query head of stages 2 and 3
+is taught each asked sentence's answer (see :func:`has_block_masks`). Its question words that the arm
 vocabulary lacks ("box", "apple", ...) join the tokenizer (``model.vocabulary``); an arm set adds
 none, so its vocabulary and token ids are the arm model's.
 
@@ -104,8 +104,8 @@ def _check_same_vocabulary(tokenizer: Any, folder: str) -> None:
         )
 
 
-def has_object_masks(scenes: SceneSet) -> bool:
-    """Whether any image has an object pixel: the stage-1 and query-head targets exist (arm sets)."""
+def has_block_masks(scenes: SceneSet) -> bool:
+    """Whether any image has a block pixel: the arm's stage-1 and query-head targets exist."""
     return bool((scenes.masks >= 0).any())
 
 
@@ -128,7 +128,7 @@ def train(
             f"the scene set's images are {scenes.images.shape[1]} px but the model takes "
             f"{spec.image_size_px} px; render the set at the model's size"
         )
-    masked = has_object_masks(scenes)
+    masked = has_block_masks(scenes)
     # Words of the questions the arm vocabulary lacks; an arm set has none (the same ids as ever).
     # "orange" is a colour word and a food: it stays one token, the colour's.
     words = question_words(q.text for q in scenes.questions)
@@ -144,7 +144,7 @@ def train(
         # through a net with nothing else to learn (and bake arbitrary rows for the other colour
         # words), so the set gets plain embedding rows: "orange"'s colour-derived start is only
         # its initial row, learned like "apple".
-        log("no object masks in the set: plain word embeddings (no colour-word network)")
+        log("no block masks in the set: plain word embeddings (no colour-word network)")
     log(
         f"model: {sum(p.numel() for p in model.parameters()):,} parameters; "
         f"{len(scenes.images)} scenes, {len(scenes.questions)} questions"
@@ -185,9 +185,9 @@ def train(
         log(f"vision tower saved to {out}")
 
     if not masked:
-        log("no object masks in the set: no query head (it is taught block slots)")
+        log("no block masks in the set: the query head is taught each asked sentence's answer")
     query_head = train_language(
-        model, processor, bank, scenes, config, log, yes_no, checkpoint, with_query_head=masked
+        model, processor, bank, scenes, config, log, yes_no, checkpoint, block_slots=masked
     )
     if config.joint_steps:
         train_joint(

@@ -51,7 +51,9 @@ def patch_targets(masks: Any, patch_px: int, colors: int) -> tuple[Any, Any]:
         .permute(0, 1, 3, 2, 4)
         .reshape(batch, grid * grid, -1)
     )
-    counts = torch.nn.functional.one_hot(pixels.long() + 1, colors + 2).sum(2)[..., 1:]  # drop "nothing"
+    # Per class, its pixels in each patch ("nothing", -1, is not counted): one comparison per
+    # class instead of a one-hot of every pixel, which was most of a step's time at 9 classes.
+    counts = torch.stack([(pixels == k).sum(-1) for k in range(colors + 1)], dim=-1)
     presence = (counts > 0).float()
     block_counts = counts[..., :colors]
     dominant = block_counts.argmax(-1)
