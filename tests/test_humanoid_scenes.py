@@ -12,8 +12,8 @@ pytest.importorskip("torch")
 from doremi_bt.errors import ConfigError
 from doremi_bt.vlm.dataset import DatasetConfig, SceneSet, generate_scenes
 from robots import humanoid_predicates as predicates
-from robots.humanoid_scene_questions import CAMERA_OF_KIND, KINDS
 from robots.humanoid_object_masks import MASK_OBJECTS, ROLES
+from robots.humanoid_scene_questions import CAMERA_OF_KIND, KINDS
 from robots.humanoid_scenes import RandomHumanoidScenes, generate_humanoid_scenes
 from robots.humanoid_views import place_of_sentence
 from trees.humanoid_planner import NO_OBSTACLE, NOT_ON_SIDE, STANDING

@@ -66,7 +66,10 @@ def test_a_set_without_object_masks_teaches_the_tower_its_question_sentences(
     from doremi_bt.vlm.train_config import TrainConfig, tiny_config
 
     lines: list[str] = []
-    out = train(tiny_config(TrainConfig(str(humanoid_set), str(tmp_path / "model"))), echo=lines.append)
+    config = TrainConfig(
+        str(humanoid_set), str(tmp_path / "model"), object_targets=True, sentence_query_head=True
+    )
+    out = train(tiny_config(config), echo=lines.append)
     log = "\n".join(lines)
     assert "question sentences (no block masks" in log and "(sentence head)" in log
     assert "with object targets: 9 objects" in log  # the humanoid set's per-patch object head
@@ -95,6 +98,24 @@ def test_resuming_a_model_of_another_vocabulary_is_a_config_error(humanoid_set: 
     config = tiny_config(TrainConfig(str(humanoid_set), str(tmp_path / "model"), resume_from=str(arm_model)))
     with pytest.raises(ConfigError, match="another vocabulary"):
         train(config, echo=None)
+
+
+def test_the_humanoid_options_are_refused_where_they_cannot_apply(humanoid_set: Path, tmp_path: Path) -> None:
+    from dataclasses import replace
+
+    from doremi_bt.vlm.dataset import SceneSet, generate_scenes
+    from doremi_bt.vlm.train import train
+    from doremi_bt.vlm.train_config import TrainConfig, tiny_config
+
+    arm_set = generate_scenes(DatasetConfig(scenes=2, image_size_px=32, seed=0)).save(tmp_path / "arm.npz")
+    for option in ("object_targets", "sentence_query_head"):
+        config = tiny_config(TrainConfig(str(arm_set), str(tmp_path / "m"), **{option: True}))
+        with pytest.raises(ConfigError, match="sets without block masks"):
+            train(config, echo=None)
+    older = replace(SceneSet.load(humanoid_set), object_masks=None, object_roles=None)
+    path = older.save(tmp_path / "older.npz")  # a set rendered before object targets existed
+    with pytest.raises(ConfigError, match="the set has no object targets"):
+        train(tiny_config(TrainConfig(str(path), str(tmp_path / "m2"), object_targets=True)), echo=None)
 
 
 def test_eval_groups_humanoid_questions_by_task_beside_the_papers_rows(humanoid_set: Path) -> None:

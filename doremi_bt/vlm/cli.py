@@ -79,6 +79,16 @@ def add_commands(subparsers: Any) -> None:
     train.add_argument(
         "--resume-from", default=None, help="continue from all weights of this model folder (stage 1 skipped)"
     )
+    train.add_argument(
+        "--object-targets",
+        action="store_true",
+        help="humanoid sets: stage 1 also learns which object each patch shows and where it is",
+    )
+    train.add_argument(
+        "--sentence-query-head",
+        action="store_true",
+        help="humanoid sets: the query tokens are taught each asked sentence's answer (stages 2-3)",
+    )
 
     evaluate = commands.add_parser("eval", help="accuracy and TP/FN/FP/TN on a scene set")
     evaluate.add_argument("--model", default=None, help="checkpoint folder (default: the bundled weights)")
@@ -170,6 +180,8 @@ def _train(args: argparse.Namespace) -> int:
         joint_lr=args.joint_lr,
         vision_from=args.vision_from,
         resume_from=args.resume_from,
+        object_targets=args.object_targets,
+        sentence_query_head=args.sentence_query_head,
     )
     train(config)
     return 0

@@ -9,10 +9,11 @@
 
 An auxiliary head makes query token k describe the k-th block from the left (its colour, what
 it rests on, the colour under it), so the image side is organised by object, not by colour name.
-Slot words in the questions stand for the colours drawn on their image (``colour_words``). A set
-without block slots (the humanoid's) teaches the query tokens every asked sentence's answer
-instead (``SentenceTargets``): without it the 8 tokens kept too little of what the tower sees
-(a probe read "the X is on the Y" at 88.6% from the tower's features, 76.5% from the tokens).
+Slot words in the questions stand for the colours drawn on their image (``colour_words``). On a
+set without block slots (the humanoid's), ``TrainConfig.sentence_query_head`` teaches the query
+tokens every asked sentence's answer instead (``SentenceTargets``): without it the 8 tokens kept
+too little of what the tower sees (a probe read "the X is on the Y" at 88.6% from the tower's
+features, 76.5% from the tokens).
 """
 
 from __future__ import annotations
@@ -162,10 +163,14 @@ class QueryHead:
         return list(self.head.parameters())
 
 
-def query_support_head(model: Any, scenes: SceneSet, seed: int, block_slots: bool) -> QueryHead | None:
+def query_support_head(
+    model: Any, scenes: SceneSet, seed: int, block_slots: bool, sentences: bool
+) -> QueryHead | None:
     """The auxiliary head of the query tokens: per block slot (an arm set), per sentence (a set
-    without block slots), or None (too few query tokens for one per block)."""
+    without block slots, when asked for), or None (too few query tokens for one per block)."""
     hidden = model.config.qformer_config.hidden_size
+    if not block_slots and not sentences:
+        return None
     if not block_slots:
         targets = SentenceTargets(scenes)
         return QueryHead(seeded_head(hidden, len(targets.sentences), seed + 2), targets)
@@ -234,16 +239,18 @@ def train_language(
     yes_no: tuple[list[int], list[int]],
     checkpoint: Callable[[str], None],
     block_slots: bool = True,
+    sentences: bool = False,
 ) -> QueryHead | None:
     """Stage 2 with the vision tower frozen; returns the auxiliary query head (per block slot
-    where the set has them, else per sentence; None with too few query tokens) for stage 3."""
+    where the set has them, else per sentence if ``sentences``; None with too few query tokens
+    or neither) for stage 3."""
     import torch
 
     for parameter in model.vision_model.parameters():
         parameter.requires_grad_(False)
     cache = cached_vision_features(model, processor, scenes.images)
     log(f"cached vision features {tuple(cache.shape)}")
-    query_head = query_support_head(model, scenes, config.seed, block_slots)
+    query_head = query_support_head(model, scenes, config.seed, block_slots, sentences)
     question_steps = _QuestionSteps.start(
         model, bank, yes_no, query_head, config.language_lr, config.language_steps
     )

@@ -8,11 +8,11 @@ the image's tokens by a soft maximum (so a small object's few patches can carry 
 the side of an obstacle stays readable), and is taught the labels of the images that were asked
 it. Without this stage the tower learns only through the language model, whose first thousand
 steps learn each question's prior (measured: answers constant per question kind, 78.6% held-out).
-Where the set carries object targets (``SceneSet.object_masks``), a second per-patch head is
-taught beside it what every sentence shares: which food or box the patch shows, and whether that
-object is held, on the floor or on which place. A sentence output alone learnt each food-place
-pair from its own few hundred images. The heads are dropped afterwards; stages 2 and 3 then run as
-for an arm set.
+With ``TrainConfig.object_targets`` (the set must carry ``SceneSet.object_masks``), a second
+per-patch head is taught beside it what every sentence shares: which food or box the patch
+shows, and whether that object is held, on the floor or on which place (a sentence output alone
+learns each food-place pair from its own few hundred images). The heads are dropped afterwards;
+stages 2 and 3 then run as for an arm set.
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from doremi_bt.errors import ConfigError
 from doremi_bt.vlm.dataset import SceneSet
 from doremi_bt.vlm.optim import StepLog, adamw, seeded_head, take_step, warmup_cosine
 from doremi_bt.vlm.pixels import pixels_from_uint8
@@ -79,7 +80,12 @@ def train_vision_on_sentences(
     head = seeded_head(vision.config.hidden_size, len(sentences), config.seed + 1)
     parameters = [*vision.parameters(), *head.parameters()]
     object_head = None
-    if scenes.object_masks is not None and scenes.object_roles is not None:
+    if config.object_targets and scenes.object_roles is None:
+        raise ConfigError(
+            "object_targets: the set has no object targets; accepted: a humanoid set rendered "
+            "by this version of 'doremi-bt detector dataset --world humanoid'"
+        )
+    if config.object_targets and scenes.object_roles is not None:
         roles = torch.from_numpy(scenes.object_roles.astype(np.int64))
         role_classes = max(int(roles.max()) + 1, 1)  # the head is dropped: the set's roles suffice
         outputs = roles.shape[1] + role_classes
@@ -94,9 +100,10 @@ def train_vision_on_sentences(
     progress = StepLog(
         log, "vision", config.vision_steps, config.log_every, "answer accuracy", " (sentence head)"
     )
+    masks = scenes.object_masks if object_head is not None else None
+    masks = scenes.masks if masks is None else masks
     for step in range(config.vision_steps):
         batch = rng.integers(0, len(scenes.images), size=config.batch_images)
-        masks = scenes.masks if scenes.object_masks is None else scenes.object_masks
         images, batch_masks = shifted(scenes.images[batch], masks[batch], config.shift_px, rng)
         tokens = vision(pixel_values=pixels_from_uint8(images, processor)).last_hidden_state
         logits = pooled_logits(head, tokens)

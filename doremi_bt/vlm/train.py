@@ -129,6 +129,11 @@ def train(
             f"{spec.image_size_px} px; render the set at the model's size"
         )
     masked = has_block_masks(scenes)
+    if masked and (config.object_targets or config.sentence_query_head):
+        raise ConfigError(
+            "--object-targets and --sentence-query-head are for sets without block masks (the "
+            "humanoid's); accepted with an arm set: neither (it has its own block targets)"
+        )
     # Words of the questions the arm vocabulary lacks; an arm set has none (the same ids as ever).
     # "orange" is a colour word and a food: it stays one token, the colour's.
     words = question_words(q.text for q in scenes.questions)
@@ -184,10 +189,12 @@ def train(
         save()  # a tower to resume from (--vision-from)
         log(f"vision tower saved to {out}")
 
+    sentence_head = not masked and config.sentence_query_head
     if not masked:
-        log("no block masks in the set: the query head is taught each asked sentence's answer")
+        taught = "each asked sentence's answer" if sentence_head else "nothing (no block slots)"
+        log(f"no block masks in the set: the query head is taught {taught}")
     query_head = train_language(
-        model, processor, bank, scenes, config, log, yes_no, checkpoint, block_slots=masked
+        model, processor, bank, scenes, config, log, yes_no, checkpoint, masked, sentence_head
     )
     if config.joint_steps:
         train_joint(

@@ -34,6 +34,11 @@ class TrainConfig:
     shift_px: int = 2  # stage-1 augmentation: random image shifts up to this many pixels
     vision_from: str | None = None  # a model folder whose vision tower replaces stage 1 (resume)
     resume_from: str | None = None  # a model folder to continue from: all weights, stage 1 skipped
+    # Sets without block masks (the humanoid's), both off in the bundled weights' recipe
+    # (docs/vlm.md, the humanoid's steps 9-10): stage 1 also learns the set's object targets;
+    # the query tokens are taught each asked sentence's answer in stages 2 and 3.
+    object_targets: bool = False
+    sentence_query_head: bool = False
 
     def __post_init__(self) -> None:
         for name in ("vision_steps", "language_steps", "joint_steps"):
