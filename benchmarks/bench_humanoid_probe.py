@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from pathlib import Path
 
 import torch
 from transformers import AutoImageProcessor, Blip2ForConditionalGeneration
@@ -87,6 +88,10 @@ def main() -> None:
     parser.add_argument("--kind", default="prepare-food:on_table")
     parser.add_argument("--train-images", type=int, default=6000)
     args = parser.parse_args()
+    if not Path(args.model, "config.json").is_file():
+        parser.error(
+            f"--model {args.model!r} is not a model folder; accepted: one written by 'doremi-bt detector train'"
+        )
     torch.set_num_threads(2)
     try:
         model = Blip2ForConditionalGeneration.from_pretrained(args.model, local_files_only=True).eval()
