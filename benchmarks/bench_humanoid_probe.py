@@ -89,9 +89,7 @@ def main() -> None:
     parser.add_argument("--train-images", type=int, default=6000)
     args = parser.parse_args()
     if not Path(args.model, "config.json").is_file():
-        parser.error(
-            f"--model {args.model!r} is not a model folder; accepted: one written by 'doremi-bt detector train'"
-        )
+        parser.error(f"--model {args.model!r} is not a model folder; accepted: a folder of 'detector train'")
     torch.set_num_threads(2)
     try:
         model = Blip2ForConditionalGeneration.from_pretrained(args.model, local_files_only=True).eval()
