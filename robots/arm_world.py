@@ -7,13 +7,13 @@ to :meth:`ArmWorld.reset`, through one stream per kind (layout, drops, knocks, p
 pybullet call passes this world's ``physicsClientId``.
 
 The constants and :class:`ArmWorldConfig` live in :mod:`robots.arm_config`, the scene building in
-:mod:`robots.arm_scene_builder`; both are re-exported here for the code that imports them from here.
+:mod:`robots.arm_scene_builder`, the camera and the blocks' colours in :mod:`robots.arm_camera`;
+the constants are re-exported here for the code that imports them from here.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 import pybullet as p
@@ -21,6 +21,7 @@ import pybullet as p
 from doremi_bt.errors import ConfigError, UnknownNameError, WorldError
 from doremi_bt.plan import Constraint
 from doremi_bt.world import Disturbance
+from robots.arm_camera import ArmCamera
 from robots.arm_config import (
     ARM_FORCES_N_M,
     ARM_POSITION_GAIN,
@@ -98,7 +99,7 @@ class ArmObservation(CameraObservation):
     """What the world looks like now; ``.rgb`` renders the third-person camera on first access."""
 
 
-class ArmWorld(PybulletWorld[_ArmStreams]):
+class ArmWorld(ArmCamera, PybulletWorld[_ArmStreams]):
     """UR5 + suction tabletop world. Call :meth:`reset` before anything else."""
 
     def __init__(self, config: ArmWorldConfig | None = None) -> None:
@@ -169,8 +170,7 @@ class ArmWorld(PybulletWorld[_ArmStreams]):
             self._built_state = p.saveState(physicsClientId=cid)
         else:
             self._suction.release()  # its constraint is not part of the saved state
-            for name, color in zip(self._block_names, self.config.block_colors, strict=True):
-                p.changeVisualShape(self._body(name), -1, rgbaColor=BLOCK_COLORS[color], physicsClientId=cid)
+            self._paint_named_colours()
             p.restoreState(stateId=self._built_state, physicsClientId=cid)
         place_layout(cid, self._scene, layout)
         self._start_episode()
@@ -372,7 +372,7 @@ class ArmWorld(PybulletWorld[_ArmStreams]):
         pose = self._poses.get(name)
         if pose is None:
             pos, orn = p.getBasePositionAndOrientation(self._body(name), physicsClientId=self._cid)
-            rotation = np.reshape(p.getMatrixFromQuaternion(orn), (3, 3))  # pybullet's: 20x faster
+            rotation = np.reshape(p.getMatrixFromQuaternion(orn), (3, 3))  # pybullet's, in C
             pose = self._poses[name] = Pose(np.array(pos), rotation)
         return pose
 
@@ -473,45 +473,6 @@ class ArmWorld(PybulletWorld[_ArmStreams]):
 
     def record_disturbance(self, kind: str, obj: str, description: str, skipped: str = "") -> None:
         self.disturbances.append(Disturbance(self.time_s, kind, obj, description, skipped))
-
-    def set_block_rgb(self, name: str, rgb: Sequence[float]) -> None:
-        """Draw a block in another colour until the next reset (scene sets randomise colours)."""
-        self._require_reset()
-        if not self.is_block(name):
-            raise ConfigError(f"{name!r} is not a block; accepted: {list(self._block_names)}")
-        rgba = (*(float(c) for c in rgb), 1.0)
-        p.changeVisualShape(self._body(name), -1, rgbaColor=rgba, physicsClientId=self._cid)
-        self._changed()
-
-    # ------------------------------------------------------------------ camera
-    def set_camera(self, eye_m: Sequence[float], target_m: Sequence[float]) -> None:
-        """Move the detector camera (scene sets jitter it); ``reset`` does not move it back."""
-        self._camera = replace(
-            self._camera, eye_m=tuple(float(v) for v in eye_m), target_m=tuple(float(v) for v in target_m)
-        )
-        self._changed()
-
-    def render_rgb(self) -> np.ndarray:
-        """Third-person camera image, (H, W, 3) uint8, TinyRenderer; rendered once per physics
-        state, read-only (copy it to draw on it)."""
-        self._require_reset()
-        if self._rgb is None:
-            rgb = self._render_view_rgb(self._camera)
-            rgb.setflags(write=False)
-            self._rgb = rgb
-        return self._rgb
-
-    def render_object_mask(self) -> np.ndarray:
-        """Which object each camera pixel shows: (H, W) int16, an index into :meth:`object_names`, or -1.
-
-        Same camera as :meth:`render_rgb`; -1 is the table, the floor, the robot or the sky.
-        """
-        self._require_reset()
-        bodies = self._render_view_body_ids(self._camera)
-        mask = np.full(bodies.shape, -1, dtype=np.int16)
-        for index, name in enumerate(self.object_names()):
-            mask[bodies == self._scene.bodies[name]] = index
-        return mask
 
     def observe(self) -> ArmObservation:
         self._require_reset()

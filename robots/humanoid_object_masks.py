@@ -35,13 +35,15 @@ def object_mask(world: HumanoidWorld, body_ids: np.ndarray) -> np.ndarray:
     return mask
 
 
-def object_roles(world: HumanoidWorld) -> np.ndarray:
-    """(len(MASK_OBJECTS),) int8: each object's :data:`ROLES` index now, -1 if the world lacks it."""
+def object_roles(world: HumanoidWorld, mask: np.ndarray) -> np.ndarray:
+    """(len(MASK_OBJECTS),) int8: the :data:`ROLES` index of each object that ``mask`` shows, -1
+    for the others (only a shown object's patches are taught its role)."""
     roles = np.full(len(MASK_OBJECTS), -1, dtype=np.int8)
     held = world.held_object()
     places = [place for place in world.place_names() if place in PLACE_ROLES]
+    shown = {MASK_OBJECTS[int(index)] for index in np.unique(mask) if index >= 0}
     for name in world.object_names():
-        if name not in MASK_OBJECTS:
+        if name not in shown:
             continue
         if name == held:
             role = "held"

@@ -101,12 +101,15 @@ class HumanoidFrame:
     object_roles: np.ndarray  # (len(MASK_OBJECTS),) int8
 
 
-def _seen(world: HumanoidWorld, view: Any, camera: str) -> tuple[frozenset[str], np.ndarray]:
-    """(the objects the view hides, its object mask); the head camera looks ahead at walls only."""
+def _seen(world: HumanoidWorld, view: Any, camera: str) -> tuple[frozenset[str], np.ndarray, np.ndarray]:
+    """(the objects the view hides, its object mask, the shown objects' roles); the head camera
+    looks ahead at walls only."""
     if camera == "head":
-        return frozenset(), np.full((view.size_px, view.size_px), -1, dtype=np.int8)
+        mask = np.full((view.size_px, view.size_px), -1, dtype=np.int8)
+        return frozenset(), mask, object_roles(world, mask)
     body_ids = world._render_view_body_ids(view)
-    return hidden_objects(world, body_ids), object_mask(world, body_ids)
+    mask = object_mask(world, body_ids)
+    return hidden_objects(world, body_ids), mask, object_roles(world, mask)
 
 
 @dataclass
@@ -312,12 +315,12 @@ class RandomHumanoidScenes:
             candidates.append((f"{family}:standing", STANDING))
         jitter = draw_jitter(streams.jitter) if streams.jitter.random() < self.config.camera_jitter else None
         view = camera_view(self.world, camera, self.config.image_size_px, jitter, place)
-        hidden, mask = _seen(self.world, view, camera)
+        hidden, mask, roles = _seen(self.world, view, camera)
         questions = label_questions(
             self.world, index, candidates, streams.questions, self.config.questions_per_scene, hidden=hidden
         )
         image = self.world._render_view_rgb(view)
-        return HumanoidFrame(image, questions, jitter is not None, "scene", mask, object_roles(self.world))
+        return HumanoidFrame(image, questions, jitter is not None, "scene", mask, roles)
 
     def _pick_view(self, family: str, table: str, rng: np.random.Generator) -> tuple[str, str | None]:
         """(camera, place aimed at) that shows this layout (see ``VIEW_SHARES``)."""
@@ -388,7 +391,7 @@ class HumanoidEpisodeFrames:
                     else None
                 )
                 view = camera_view(world, camera, size, jitter, place)
-                hidden, mask = _seen(world, view, camera)
+                hidden, mask, roles = _seen(world, view, camera)
                 per_scene = self.config.questions_per_scene
                 questions = label_questions(
                     world, index, candidates, streams.questions, per_scene, mine, hidden
@@ -396,9 +399,7 @@ class HumanoidEpisodeFrames:
                 if not questions:
                     continue
                 image = world._render_view_rgb(view)
-                frames.append(
-                    HumanoidFrame(image, questions, jitter is not None, "episode", mask, object_roles(world))
-                )
+                frames.append(HumanoidFrame(image, questions, jitter is not None, "episode", mask, roles))
 
         while len(frames) < count:
             spec = self._spec()

@@ -177,6 +177,9 @@ def test_object_targets_agree_with_the_answers_and_survive_saving(tmp_path) -> N
             assert (roles[MASK_OBJECTS.index(name)] == ROLES.index(place)) == q.label
             checked += 1
     assert checked >= 10
+    for mask, roles in zip(scene_set.object_masks, scene_set.object_roles, strict=True):
+        shown = set(np.unique(mask[mask >= 0]).tolist())
+        assert shown == set(np.flatnonzero(roles >= 0).tolist())  # a role for each shown object only
     assert (
         scene_set.object_masks[[q.scene for q in scene_set.questions if "obstacle" in q.text]] == -1
     ).all()

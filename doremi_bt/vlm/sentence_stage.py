@@ -100,8 +100,7 @@ def train_vision_on_sentences(
     progress = StepLog(
         log, "vision", config.vision_steps, config.log_every, "answer accuracy", " (sentence head)"
     )
-    masks = scenes.object_masks if object_head is not None else None
-    masks = scenes.masks if masks is None else masks
+    masks = scenes.masks if object_head is None or scenes.object_masks is None else scenes.object_masks
     for step in range(config.vision_steps):
         batch = rng.integers(0, len(scenes.images), size=config.batch_images)
         images, batch_masks = shifted(scenes.images[batch], masks[batch], config.shift_px, rng)
