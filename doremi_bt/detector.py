@@ -93,12 +93,11 @@ def to_verdicts(
         )
     verdicts = []
     for answer, constraint in zip(answers, constraints, strict=True):
-        probability = _probability(answer)
         if isinstance(answer, Verdict):
             verdicts.append(answer)
         elif isinstance(answer, (bool, np.bool_)):
             verdicts.append(Verdict(bool(answer)))
-        elif probability is not None:
+        elif (probability := _probability(answer)) is not None:
             verdicts.append(Verdict(probability >= threshold, probability))
         else:
             raise DetectorError(

@@ -39,6 +39,9 @@ from doremi_bt.tree import STATUS_LETTER, EpisodeTree, pre_order
 from doremi_bt.truth import Judgement, TruthWatch
 from doremi_bt.world import Disturbance, World, require_world
 
+# Keyed by identity: an Enum member's __hash__ is Python code, and this runs every tick.
+_LETTER_OF_STATUS_ID = {id(status): letter for status, letter in STATUS_LETTER.items()}
+
 __all__ = ["Episode", "EpisodeLimits", "EpisodeRecord"]
 
 
@@ -479,7 +482,7 @@ class Episode:
 
     def _status_string(self) -> str:
         # The node list only changes when the plan is swapped; _log_tree refreshes it then.
-        return "".join([STATUS_LETTER[node.status] for node in self._nodes])
+        return "".join([_LETTER_OF_STATUS_ID[id(node.status)] for node in self._nodes])
 
     def _log_tree(self, reason: str) -> None:
         assert self.tree is not None

@@ -63,7 +63,13 @@ class EpisodeTree:
         self.pending = (plan, reason)
 
     def tick(self) -> None:
-        self.tree.tick()
+        tree = self.tree
+        if tree.visitors or tree.pre_tick_handlers or tree.post_tick_handlers:
+            tree.tick()
+        else:  # py_trees' tick walks the whole tree once more for visitors even when it has none
+            for _ in tree.root.tick():
+                pass
+            tree.count += 1
         if self.pending is not None:
             self._swap(*self.pending)
 

@@ -13,12 +13,14 @@ the constants are re-exported here for the code that imports them from here.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 import pybullet as p
 
 from doremi_bt.errors import ConfigError, UnknownNameError, WorldError
+from doremi_bt.facts import Fact
 from doremi_bt.plan import Constraint
 from doremi_bt.world import Disturbance
 from robots.arm_camera import ArmCamera
@@ -135,6 +137,8 @@ class ArmWorld(ArmCamera, PybulletWorld[_ArmStreams]):
         however many ask (the tree's conditions, the ground truth, the detector, the frame log)."""
         self._tool_pose: Pose | None = None
         self._poses: dict[str, Pose] = {}
+        self._bases: dict[str, tuple[tuple[float, ...], tuple[float, ...]]] = {}  # see _base
+        self._facts: dict[tuple[Fact, str | None], bool] = {}  # see fact_truth
         self._rgb: np.ndarray | None = None  # read-only: shared by every asker of this state
 
     # ------------------------------------------------------------------ lifecycle
@@ -367,14 +371,39 @@ class ArmWorld(ArmCamera, PybulletWorld[_ArmStreams]):
         """Centre of the object [m] (the fixture: centre of its plate); a copy, the caller's."""
         return self.object_pose(name).position.copy()
 
+    def fact_truth(self, fact: Fact, evaluate: Callable[[Fact], bool]) -> bool:
+        """``evaluate(fact)`` once per physics state and held block: the ground truth and the
+        oracle detector ask the same facts of the same state every control step."""
+        key = (fact, self._suction.held)  # suction changes do not go through _changed
+        truth = self._facts.get(key)
+        if truth is None:
+            truth = self._facts[key] = evaluate(fact)
+        return truth
+
+    def _base(self, name: str) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """(centre, row-major rotation matrix) as pybullet's floats, read once per physics state."""
+        base = self._bases.get(name)
+        if base is None:
+            pos, orn = p.getBasePositionAndOrientation(self._body(name), physicsClientId=self._cid)
+            base = self._bases[name] = (pos, p.getMatrixFromQuaternion(orn))
+        return base
+
     def object_pose(self, name: str) -> Pose:
         """Measured pose (a Pose: read-only arrays, safe to share), once per physics state."""
         pose = self._poses.get(name)
         if pose is None:
-            pos, orn = p.getBasePositionAndOrientation(self._body(name), physicsClientId=self._cid)
-            rotation = np.reshape(p.getMatrixFromQuaternion(orn), (3, 3))  # pybullet's, in C
-            pose = self._poses[name] = Pose(np.array(pos), rotation)
+            pos, matrix = self._base(name)
+            pose = self._poses[name] = Pose(np.array(pos), np.reshape(matrix, (3, 3)))
         return pose
+
+    def object_xyz(self, name: str) -> tuple[float, ...]:
+        """Centre of the object [m] as floats: what the ground truth reads every control step."""
+        return self._base(name)[0]
+
+    def _half_height(self, name: str) -> float:
+        """Half a block's vertical extent in its pose [m] (its rotation's bottom row, in floats)."""
+        matrix = self._base(name)[1]
+        return BLOCK_HALF_M * (abs(matrix[6]) + abs(matrix[7]) + abs(matrix[8]))
 
     def set_object_pose(self, name: str, position_m: np.ndarray, orientation_xyzw: np.ndarray) -> None:
         """Teleport an object (at rest) to a pose; for building dataset scenes without physics."""
@@ -409,15 +438,13 @@ class ArmWorld(ArmCamera, PybulletWorld[_ArmStreams]):
         """Height of the object's highest point [m] (exact for a tilted block)."""
         if not self.is_block(name):
             return FIXTURE_TOP_Z_M
-        pose = self.object_pose(name)
-        return float(pose.position[2] + BLOCK_HALF_M * np.abs(pose.rotation[2]).sum())
+        return self.object_xyz(name)[2] + self._half_height(name)
 
     def bottom_z(self, name: str) -> float:
         """Height of the object's lowest point [m]."""
         if not self.is_block(name):
             return 0.0
-        pose = self.object_pose(name)
-        return float(pose.position[2] - BLOCK_HALF_M * np.abs(pose.rotation[2]).sum())
+        return self.object_xyz(name)[2] - self._half_height(name)
 
     # ------------------------------------------------------------------ disturbances
     def schedule_knock(self, obj: str | None, at_s: float, kind: str = "push") -> None:

@@ -47,4 +47,5 @@ class ArmOracle(FactOracle):
         return world
 
     def judge(self, state: Any, fact: Fact) -> bool:
-        return evaluate(state, fact)
+        world: ArmWorld = state
+        return world.fact_truth(fact, lambda f: evaluate(world, f))

@@ -7,8 +7,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from robots.arm_world import BLOCK_HALF_M, FIXTURE_HALF_M, FIXTURE_NAME, FIXTURE_TOP_Z_M, ArmWorld
 
 __all__ = ["FIXTURE_EDGE_TOL_M", "ON_XY_TOL_M", "ON_Z_TOL_M", "holding", "in_fixture", "on"]
@@ -29,8 +27,8 @@ def in_fixture(world: ArmWorld, a: str) -> bool:
     world.check_name(FIXTURE_NAME)
     if not world.is_block(a) or world.held_object() == a:
         return False
-    offset = np.abs(world.object_position(a)[:2] - world.object_position(FIXTURE_NAME)[:2])
-    if np.any(offset > FIXTURE_HALF_M + FIXTURE_EDGE_TOL_M):
+    (ax, ay, _), (fx, fy, _) = world.object_xyz(a), world.object_xyz(FIXTURE_NAME)
+    if max(abs(ax - fx), abs(ay - fy)) > FIXTURE_HALF_M + FIXTURE_EDGE_TOL_M:
         return False
     return abs(world.bottom_z(a) - FIXTURE_TOP_Z_M) <= ON_Z_TOL_M
 
@@ -43,9 +41,9 @@ def on(world: ArmWorld, a: str, b: str) -> bool:
         return in_fixture(world, a)
     if a == b or not world.is_block(a) or world.held_object() == a:
         return False
-    # Read-only poses, not copies, and float arithmetic: the ground truth asks this every step.
-    ax, ay, az = (float(v) for v in world.object_pose(a).position)
-    bx, by, bz = (float(v) for v in world.object_pose(b).position)
+    # pybullet's floats, not arrays: the ground truth asks this every control step.
+    ax, ay, az = world.object_xyz(a)
+    bx, by, bz = world.object_xyz(b)
     if math.hypot(ax - bx, ay - by) > ON_XY_TOL_M:
         return False
     if az <= bz + BLOCK_HALF_M:  # a's centre must be above b's centre by more than half a block

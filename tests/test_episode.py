@@ -156,3 +156,32 @@ def test_a_world_that_fails_ends_the_episode_with_its_reason():
     record = episode.run()
     assert record.failure_reason == "the world failed: the simulator lost its connection"
     assert node(episode, "pick(red block)").status == Status.INVALID and record.steps
+
+
+def test_a_tree_without_visitors_ticks_as_py_trees_would_with_them():
+    """The episode's tree skips py_trees' visitor walk when nothing listens; with a visitor (or a
+    handler) it takes py_trees' own tick. Both give the same statuses, tick by tick."""
+    from py_trees.visitors import VisitorBase
+
+    class Counting(VisitorBase):  # type: ignore[misc]
+        def __init__(self):
+            super().__init__(full=True)
+            self.visits = 0
+
+        def run(self, behaviour):
+            self.visits += 1
+
+    failing = {"The robot is holding red block": 1.2}
+    plain, visited = (
+        make_symbolic_episode(PLAN, detector=ScriptedDetector(fail_from_s=failing)) for _ in range(2)
+    )
+    visitor = Counting()
+    visited.tree.tree.visitors.append(visitor)
+    trace = {"plain": [], "visited": []}
+    for name, episode in (("plain", plain), ("visited", visited)):
+        while not episode.tick():
+            trace[name].append((episode.tree.count, episode._status_string()))
+            episode.step_world()
+    assert trace["plain"] == trace["visited"] and len(trace["plain"]) > 20
+    assert plain.record.replans == visited.record.replans >= 1
+    assert visitor.visits >= visited.tree.count  # every tick walked the whole tree for it

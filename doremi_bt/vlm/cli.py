@@ -89,6 +89,12 @@ def add_commands(subparsers: Any) -> None:
         action="store_true",
         help="humanoid sets: the query tokens are taught each asked sentence's answer (stages 2-3)",
     )
+    train.add_argument(
+        "--query-tokens",
+        type=int,
+        default=None,
+        help="Q-Former query tokens, 1..64 (default: the model's 8)",
+    )
 
     evaluate = commands.add_parser("eval", help="accuracy and TP/FN/FP/TN on a scene set")
     evaluate.add_argument("--model", default=None, help="checkpoint folder (default: the bundled weights)")
@@ -182,6 +188,7 @@ def _train(args: argparse.Namespace) -> int:
         resume_from=args.resume_from,
         object_targets=args.object_targets,
         sentence_query_head=args.sentence_query_head,
+        query_tokens=args.query_tokens,
     )
     train(config)
     return 0

@@ -27,7 +27,7 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
@@ -123,6 +123,8 @@ def train(
     scenes = SceneSet.load_many(config.train_set)
     heldout = SceneSet.load(config.heldout_set) if config.heldout_set else None
     spec = spec or SmallBlip2Spec.for_image_size(scenes.config.image_size_px)
+    if config.query_tokens is not None:
+        spec = replace(spec, num_query_tokens=config.query_tokens)
     if spec.image_size_px != scenes.images.shape[1]:
         raise ConfigError(
             f"the scene set's images are {scenes.images.shape[1]} px but the model takes "

@@ -39,6 +39,9 @@ class TrainConfig:
     # the query tokens are taught each asked sentence's answer in stages 2 and 3.
     object_targets: bool = False
     sentence_query_head: bool = False
+    # Q-Former query tokens (the image tokens the language model reads); None: the model
+    # spec's (8). More tokens keep more of the tower's view for the answers (docs/vlm.md).
+    query_tokens: int | None = None
 
     def __post_init__(self) -> None:
         for name in ("vision_steps", "language_steps", "joint_steps"):
@@ -50,6 +53,10 @@ class TrainConfig:
             value = getattr(self, name)
             if not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:
                 raise ConfigError(f"{name}={value!r}; accepted: a number > 0")
+        if self.query_tokens is not None and (
+            not isinstance(self.query_tokens, int) or not 1 <= self.query_tokens <= 64
+        ):
+            raise ConfigError(f"query_tokens={self.query_tokens!r}; accepted: an integer 1..64")
         for name in ("batch_images", "batch_questions", "threads", "log_every", "checkpoint_every"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name}={getattr(self, name)!r}; accepted: an integer >= 1")

@@ -272,3 +272,27 @@ def test_tool_pose_is_measured_anew_after_every_change_of_the_arm(world: ArmWorl
     assert np.linalg.norm(world.tool_pose().position - turned.position) > 0.01
     world.reset(np.random.default_rng(0))
     np.testing.assert_allclose(world.tool_pose().position, home.position, atol=1e-9)
+
+
+def test_the_oracle_reads_each_fact_once_per_state_and_anew_after_any_change(world: ArmWorld) -> None:
+    from doremi_bt.plan import Constraint
+    from robots.oracle import ArmOracle
+
+    oracle = ArmOracle()
+    held, stacked = (
+        Constraint("The robot is holding red block"),
+        Constraint("the red block is on the brown block"),
+    )
+    world.reset(np.random.default_rng(0))
+    assert oracle.detect(world, [held, stacked]) == [False, False]
+    world.attach_to_suction("red block")  # a suction change, no physics step: still read anew
+    assert oracle.detect(world, [held]) == [True]
+    world.set_suction(False)
+    brown = world.object_position("brown block")
+    world.set_object_pose(
+        "red block", brown + np.array([0.0, 0.0, 2 * BLOCK_HALF_M]), np.array([0.0, 0.0, 0.0, 1.0])
+    )
+    assert oracle.detect(world, [held, stacked]) == [False, True]
+    assert world.top_z("brown block") == pytest.approx(world.bottom_z("red block"), abs=1e-9)
+    world.step()
+    assert oracle.detect(world, [stacked]) == [True]  # it rests there
