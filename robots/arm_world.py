@@ -13,14 +13,12 @@ the constants are re-exported here for the code that imports them from here.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 import pybullet as p
 
 from doremi_bt.errors import ConfigError, UnknownNameError, WorldError
-from doremi_bt.facts import Fact
 from doremi_bt.plan import Constraint
 from doremi_bt.world import Disturbance
 from robots.arm_camera import ArmCamera
@@ -138,7 +136,6 @@ class ArmWorld(ArmCamera, PybulletWorld[_ArmStreams]):
         self._tool_pose: Pose | None = None
         self._poses: dict[str, Pose] = {}
         self._bases: dict[str, tuple[tuple[float, ...], tuple[float, ...]]] = {}  # see _base
-        self._facts: dict[tuple[Fact, str | None], bool] = {}  # see fact_truth
         self._rgb: np.ndarray | None = None  # read-only: shared by every asker of this state
 
     # ------------------------------------------------------------------ lifecycle
@@ -370,15 +367,6 @@ class ArmWorld(ArmCamera, PybulletWorld[_ArmStreams]):
     def object_position(self, name: str) -> np.ndarray:
         """Centre of the object [m] (the fixture: centre of its plate); a copy, the caller's."""
         return self.object_pose(name).position.copy()
-
-    def fact_truth(self, fact: Fact, evaluate: Callable[[Fact], bool]) -> bool:
-        """``evaluate(fact)`` once per physics state and held block: the ground truth and the
-        oracle detector ask the same facts of the same state every control step."""
-        key = (fact, self._suction.held)  # suction changes do not go through _changed
-        truth = self._facts.get(key)
-        if truth is None:
-            truth = self._facts[key] = evaluate(fact)
-        return truth
 
     def _base(self, name: str) -> tuple[tuple[float, ...], tuple[float, ...]]:
         """(centre, row-major rotation matrix) as pybullet's floats, read once per physics state."""

@@ -47,5 +47,4 @@ class ArmOracle(FactOracle):
         return world
 
     def judge(self, state: Any, fact: Fact) -> bool:
-        world: ArmWorld = state
-        return world.fact_truth(fact, lambda f: evaluate(world, f))
+        return evaluate(state, fact)

@@ -71,7 +71,7 @@ def test_a_set_without_object_masks_teaches_the_tower_its_question_sentences(
         str(tmp_path / "model"),
         object_targets=True,
         sentence_query_head=True,
-        query_tokens=12,
+        query_tokens=40,  # over 32: the language model gets positions for them
     )
     out = train(tiny_config(config), echo=lines.append)
     log = "\n".join(lines)
@@ -85,7 +85,7 @@ def test_a_set_without_object_masks_teaches_the_tower_its_question_sentences(
     assert not (out / "colour_words.safetensors").exists()  # no colour-word network for these sets
 
     detector = Blip2Detector(out)
-    assert detector.num_query_tokens == 12  # the option's, saved in the config the detector reads
+    assert detector.num_query_tokens == 40  # the option's, saved in the config the detector reads
     assert detector.tokenizer.convert_tokens_to_ids("box") != detector.tokenizer.unk_token_id
     image = np.zeros((32, 32, 3), dtype=np.uint8)
     [probability] = detector.detect(image, [Constraint("The robot is holding the box")])

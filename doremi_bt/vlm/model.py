@@ -161,7 +161,8 @@ def build_small_blip2(
         num_hidden_layers=spec.text_layers,
         ffn_dim=spec.text_hidden * spec.mlp_ratio,
         num_attention_heads=spec.heads,
-        max_position_embeddings=64,
+        # The image tokens and the longest question (about 20 words) must fit; 64 up to 32 tokens.
+        max_position_embeddings=max(64, spec.num_query_tokens + 32),
         word_embed_proj_dim=spec.text_hidden,
         dropout=0.0,
         attention_dropout=0.0,

@@ -274,7 +274,7 @@ def test_tool_pose_is_measured_anew_after_every_change_of_the_arm(world: ArmWorl
     np.testing.assert_allclose(world.tool_pose().position, home.position, atol=1e-9)
 
 
-def test_the_oracle_reads_each_fact_once_per_state_and_anew_after_any_change(world: ArmWorld) -> None:
+def test_the_oracle_reads_the_state_anew_after_any_change(world: ArmWorld) -> None:
     from doremi_bt.plan import Constraint
     from robots.oracle import ArmOracle
 
