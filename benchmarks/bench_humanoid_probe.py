@@ -21,8 +21,8 @@ from transformers import AutoImageProcessor, Blip2ForConditionalGeneration
 
 from doremi_bt.errors import DoremiError
 from doremi_bt.vlm.dataset import SceneSet
+from doremi_bt.vlm.image_features import image_features
 from doremi_bt.vlm.pixels import pixels_from_uint8
-from doremi_bt.vlm.question_stages import image_features_from_vision
 
 PROBE_STEPS = 1500
 
@@ -38,7 +38,7 @@ def features(model, processor, scenes: SceneSet, kind: str, limit: int, query_to
         for start in range(0, len(asked), 256):
             pixels = pixels_from_uint8(scenes.images[asked[start : start + 256]], processor)
             tokens = model.vision_model(pixel_values=pixels).last_hidden_state
-            chunks.append(image_features_from_vision(model, tokens).pooler_output if query_tokens else tokens)
+            chunks.append(image_features(model, tokens, None)[0].pooler_output if query_tokens else tokens)
     questions = [q for q in scenes.questions if q.kind == kind and q.scene in row]
     return torch.cat(chunks), questions, row
 

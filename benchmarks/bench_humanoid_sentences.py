@@ -43,11 +43,11 @@ def main() -> int:
         parser.error("--threads takes an integer >= 1")
     try:
         import torch
-        from transformers import AutoImageProcessor, AutoTokenizer, Blip2ForConditionalGeneration
 
         from doremi_bt.vlm.dataset import SceneSet
         from doremi_bt.vlm.detector import check_model_folder
         from doremi_bt.vlm.evaluate import model_probabilities
+        from doremi_bt.vlm.model import load_checkpoint
 
         scenes = SceneSet.load(args.scenes)
         folder = check_model_folder(args.model)
@@ -58,10 +58,10 @@ def main() -> int:
         print(f"{Path(sys.argv[0]).name}: error: {args.scenes} holds no humanoid questions", file=sys.stderr)
         return 2
     torch.set_num_threads(args.threads)
-    model = Blip2ForConditionalGeneration.from_pretrained(folder, local_files_only=True).eval()
-    tokenizer = AutoTokenizer.from_pretrained(folder, local_files_only=True)
-    processor = AutoImageProcessor.from_pretrained(folder, local_files_only=True)
-    probabilities = model_probabilities(model, tokenizer, processor, scenes)
+    model, tokenizer, processor, qformer_tokenizer = load_checkpoint(folder)
+    probabilities = model_probabilities(
+        model, tokenizer, processor, scenes, qformer_tokenizer=qformer_tokenizer
+    )
     described = description_only()
     rows: dict[tuple[str, str], tuple[list[bool], list[bool]]] = defaultdict(lambda: ([], []))
     for question, p in zip(scenes.questions, probabilities, strict=True):

@@ -95,6 +95,11 @@ def add_commands(subparsers: Any) -> None:
         default=None,
         help="Q-Former query tokens, 1..64 (default: the model's 8)",
     )
+    train.add_argument(
+        "--question-conditioned",
+        action="store_true",
+        help="humanoid sets: the Q-Former reads the question too (InstructBLIP's form)",
+    )
 
     evaluate = commands.add_parser("eval", help="accuracy and TP/FN/FP/TN on a scene set")
     evaluate.add_argument("--model", default=None, help="checkpoint folder (default: the bundled weights)")
@@ -189,6 +194,7 @@ def _train(args: argparse.Namespace) -> int:
         object_targets=args.object_targets,
         sentence_query_head=args.sentence_query_head,
         query_tokens=args.query_tokens,
+        question_conditioned=args.question_conditioned,
     )
     train(config)
     return 0
@@ -202,21 +208,19 @@ def _model_dir(argument: str | None) -> str:
 
 def _eval(args: argparse.Namespace) -> int:
     import torch
-    from transformers import AutoImageProcessor, AutoTokenizer, Blip2ForConditionalGeneration
 
     from doremi_bt.vlm.dataset import SceneSet
     from doremi_bt.vlm.detector import DetectorOptions, check_model_folder, default_views
     from doremi_bt.vlm.evaluate import evaluate_model, paper_rows
+    from doremi_bt.vlm.model import load_checkpoint
 
     views = args.views if args.views is not None else default_views(args.model)
     DetectorOptions(views=views)  # the detector's check: a clear error before anything loads
     torch.set_num_threads(args.threads)
     folder = check_model_folder(_model_dir(args.model))
     scenes = SceneSet.load_many(args.scenes)
-    model = Blip2ForConditionalGeneration.from_pretrained(folder, local_files_only=True)
-    tokenizer = AutoTokenizer.from_pretrained(folder, local_files_only=True)
-    processor = AutoImageProcessor.from_pretrained(folder, local_files_only=True)
-    result = evaluate_model(model, tokenizer, processor, scenes, args.threshold, views)
+    model, tokenizer, processor, qformer_tokenizer = load_checkpoint(folder)
+    result = evaluate_model(model, tokenizer, processor, scenes, args.threshold, views, qformer_tokenizer)
     print(
         f"{folder} on {args.scenes} (threshold {args.threshold}, views {views}); "
         "positive = the constraint holds"

@@ -21,6 +21,8 @@ import numpy as np
 
 from doremi_bt.errors import ConfigError, DetectorError
 from doremi_bt.plan import Constraint
+from doremi_bt.vlm.image_features import features_of_pixels, is_question_conditioned, qformer_inputs
+from doremi_bt.vlm.model import load_checkpoint
 from doremi_bt.vlm.pixels import VIEW_OFFSETS_PX, frames_to_pixel_values, shifted_views
 from doremi_bt.vlm.prompt import answer_token_ids, encode_questions, question_for
 
@@ -116,27 +118,26 @@ def score_questions(
     attention_mask: Any,
     yes_ids: Sequence[int],
     no_ids: Sequence[int],
-    qformer_inputs: dict[str, Any] | None = None,
-    pixel_values: Any = None,
 ) -> Any:
-    """Yes-minus-No log-odds, one per question row; row ``i`` asks about image ``image_index[i]``.
-
-    BLIP-2 shares ``image_features`` (from ``model.get_image_features``) between the questions on
-    one image; InstructBLIP conditions its Q-Former on the question, so it takes ``pixel_values``
-    (one row per question) and ``qformer_inputs`` instead.
+    """Yes-minus-No log-odds, one per question row; row ``i`` reads the image tokens
+    ``image_features[image_index[i]]`` (``doremi_bt.vlm.image_features``: per image for BLIP-2,
+    whose questions on one image share them; per question for InstructBLIP).
     """
     import torch
 
-    kwargs: dict[str, Any] = {"input_ids": input_ids, "attention_mask": attention_mask}
-    if qformer_inputs is not None:
-        kwargs.update(qformer_inputs, pixel_values=pixel_values)
-    else:
-        per_row = type(image_features)(
-            pooler_output=image_features.pooler_output.index_select(0, image_index),
-            vision_outputs=None,
-            qformer_outputs=None,
-        )
-        kwargs.update(pixel_values=None, mm_encoder_outputs={"image": per_row})
+    per_row = type(image_features)(
+        pooler_output=image_features.pooler_output.index_select(0, image_index),
+        vision_outputs=None,
+        qformer_outputs=None,
+    )
+    kwargs: dict[str, Any] = {
+        "input_ids": input_ids,
+        "attention_mask": attention_mask,
+        "pixel_values": None,
+        "mm_encoder_outputs": {"image": per_row},
+    }
+    if is_question_conditioned(model):
+        kwargs["qformer_input_ids"] = None  # the tokens above were made from the question already
     encoder_decoder = bool(getattr(model.config, "is_encoder_decoder", False))
     if encoder_decoder:
         start = model.config.text_config.decoder_start_token_id
@@ -172,7 +173,6 @@ class Blip2Detector:
 
     def __init__(self, folder: str | Path, options: DetectorOptions | None = None) -> None:
         import torch
-        from transformers import AutoImageProcessor, AutoTokenizer
 
         self.folder = check_model_folder(folder)
         self.options = options or DetectorOptions()
@@ -183,32 +183,17 @@ class Blip2Detector:
         if self.options.threads is not None:
             torch.set_num_threads(self.options.threads)
         self.dtype = getattr(torch, self.options.dtype)
-        model_type = json.loads((self.folder / "config.json").read_text(encoding="utf-8"))["model_type"]
-        self.instruct = model_type == "instructblip"
         try:
-            from transformers import Blip2ForConditionalGeneration, InstructBlipForConditionalGeneration
-
-            model_class: Any = (
-                InstructBlipForConditionalGeneration if self.instruct else Blip2ForConditionalGeneration
-            )
-            self.model: Any = model_class.from_pretrained(
-                self.folder, local_files_only=True, dtype=self.dtype
-            )
-            self.tokenizer = AutoTokenizer.from_pretrained(self.folder, local_files_only=True)
-            self.image_processor = AutoImageProcessor.from_pretrained(self.folder, local_files_only=True)
-            self.qformer_tokenizer = (
-                AutoTokenizer.from_pretrained(
-                    self.folder, subfolder="qformer_tokenizer", local_files_only=True
-                )
-                if self.instruct
-                else None
-            )
+            loaded = load_checkpoint(self.folder, self.dtype)
+            self.model: Any = loaded[0]
+            self.tokenizer, self.image_processor, self.qformer_tokenizer = loaded[1:]
         except (OSError, ValueError, TypeError, KeyError, RuntimeError) as error:
             raise DetectorError(
                 f"cannot load the checkpoint in {str(self.folder)!r}: {error}; expected a complete local "
                 "BLIP-2/InstructBLIP folder (config, weights, tokenizer, preprocessor)"
             ) from None
         self.model.to(self.options.device).eval()
+        self.instruct = is_question_conditioned(self.model)
         config = self.model.config
         if config.image_token_index is None:
             raise DetectorError(
@@ -282,23 +267,17 @@ class Blip2Detector:
         device = self.options.device
         ids, mask = self._encode(tuple(questions))
         with torch.inference_mode():
-            if self.instruct:
+            index = torch.zeros(len(questions), dtype=torch.long, device=device)
+            if self.instruct:  # the vision tower once, the Q-Former once per question
                 assert self.qformer_tokenizer is not None
-                qformer = self.qformer_tokenizer(list(questions), padding=True, return_tensors="pt")
-                qformer_inputs = {
-                    "qformer_input_ids": qformer["input_ids"].to(device),
-                    "qformer_attention_mask": qformer["attention_mask"].to(device),
-                }
-                rows = pixels.expand(len(questions), -1, -1, -1)
-                log_odds = score_questions(
-                    self.model, None, None, ids, mask, self.yes_ids, self.no_ids, qformer_inputs, rows
-                )
+                asked = qformer_inputs(self.qformer_tokenizer, questions)
+                asked = {name: tensor.to(device) for name, tensor in asked.items()}
+                features, index = features_of_pixels(self.model, pixels, index, asked)
             else:
                 features = mean_over_views(
                     self.model.get_image_features(pixel_values=pixels, return_dict=True), self.options.views
                 )
-                index = torch.zeros(len(questions), dtype=torch.long, device=device)
-                log_odds = score_questions(self.model, features, index, ids, mask, self.yes_ids, self.no_ids)
+            log_odds = score_questions(self.model, features, index, ids, mask, self.yes_ids, self.no_ids)
         return [float(p) for p in torch.sigmoid(log_odds).cpu()]
 
     def detect(self, observation: Any, constraints: Sequence[Constraint]) -> list[float]:

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from doremi_bt.detector import PAPER_CONFUSION
+from doremi_bt.errors import ConfigError
 from doremi_bt.vlm.colours import UNSEEN_COLOURS
 from doremi_bt.vlm.dataset import HELDOUT_ON_PAIRS, SceneSet
 
@@ -138,17 +139,26 @@ def model_probabilities(
     scenes: SceneSet,
     chunk_images: int = 64,
     views: int = 1,
+    qformer_tokenizer: Any = None,
 ) -> list[float]:
-    """P(Yes) for every question of the set, a chunk of images at a time (BLIP-2 scoring path;
-    ``views`` as the detector's option of that name)."""
+    """P(Yes) for every question of the set, a chunk of images at a time (the detector's scoring
+    path; ``views`` as the detector's option of that name, 1 for a question-conditioned model,
+    whose Q-Former reads the questions through ``qformer_tokenizer``, by default ``tokenizer``)."""
     import torch
 
     from doremi_bt.vlm.detector import mean_over_views, score_questions
+    from doremi_bt.vlm.image_features import features_of_pixels, is_question_conditioned, qformer_inputs
     from doremi_bt.vlm.pixels import pixels_from_uint8, shifted_views
     from doremi_bt.vlm.prompt import answer_token_ids, encode_questions, question_for
 
     yes_no = answer_token_ids(tokenizer)
     config = model.config
+    conditioned = is_question_conditioned(model)
+    if conditioned and views != 1:
+        raise ConfigError(
+            f"views={views} averages image features, which a question-conditioned (InstructBLIP) "
+            "model makes per question; accepted for it: views=1"
+        )
     by_scene: dict[int, list[int]] = {}
     for row, question in enumerate(scenes.questions):
         by_scene.setdefault(question.scene, []).append(row)
@@ -160,15 +170,19 @@ def model_probabilities(
             chosen = scene_ids[start : start + chunk_images]
             rows = [r for s in chosen for r in by_scene[s]]
             index = torch.tensor([i for i, s in enumerate(chosen) for _ in by_scene[s]])
+            texts = [question_for(scenes.questions[r].text) for r in rows]
             ids, mask = encode_questions(
-                tokenizer,
-                [question_for(scenes.questions[r].text) for r in rows],
-                config.num_query_tokens,
-                config.image_token_index,
-                tokenizer.pad_token_id,
+                tokenizer, texts, config.num_query_tokens, config.image_token_index, tokenizer.pad_token_id
             )
-            pixels = shifted_views(pixels_from_uint8(scenes.images[chosen], image_processor), views)
-            features = mean_over_views(model.get_image_features(pixel_values=pixels, return_dict=True), views)
+            pixels = pixels_from_uint8(scenes.images[chosen], image_processor)
+            if conditioned:
+                asked = qformer_inputs(qformer_tokenizer or tokenizer, texts)
+                features, index = features_of_pixels(model, pixels, index, asked)
+            else:
+                pixels = shifted_views(pixels, views)
+                features = mean_over_views(
+                    model.get_image_features(pixel_values=pixels, return_dict=True), views
+                )
             log_odds = score_questions(model, features, index, torch.tensor(ids), torch.tensor(mask), *yes_no)
             out[rows] = torch.sigmoid(log_odds).numpy()
     return out.tolist()
@@ -181,6 +195,9 @@ def evaluate_model(
     scenes: SceneSet,
     threshold: float = 0.5,
     views: int = 1,
+    qformer_tokenizer: Any = None,
 ) -> Evaluation:
-    probabilities = model_probabilities(model, tokenizer, image_processor, scenes, views=views)
+    probabilities = model_probabilities(
+        model, tokenizer, image_processor, scenes, views=views, qformer_tokenizer=qformer_tokenizer
+    )
     return summarise(scenes, probabilities, threshold)

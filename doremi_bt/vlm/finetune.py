@@ -111,21 +111,19 @@ def _seed_lora(model: Any, generator: Any) -> None:
 def finetune(config: FinetuneConfig, echo: Any = print) -> FinetuneResult:
     import torch
     from peft import LoraConfig, get_peft_model
-    from transformers import AutoImageProcessor, AutoTokenizer, Blip2ForConditionalGeneration
 
     from doremi_bt.vlm.detector import check_model_folder
+    from doremi_bt.vlm.model import load_checkpoint
     from doremi_bt.vlm.prompt import answer_token_ids
     from doremi_bt.vlm.question_stages import QuestionBank, train_joint
 
     torch.set_num_threads(config.threads)
     folder = check_model_folder(config.model_dir)
-    model = Blip2ForConditionalGeneration.from_pretrained(folder, local_files_only=True)
-    tokenizer = AutoTokenizer.from_pretrained(folder, local_files_only=True)
-    processor = AutoImageProcessor.from_pretrained(folder, local_files_only=True)
+    model, tokenizer, processor, qformer_tokenizer = load_checkpoint(folder)
     rng = np.random.default_rng([config.seed, 7])
     adapt = subset(SceneSet.load_many(config.adapt_set), config.pairs, rng, config.task, config.draw)
     evaluation_set = subset(SceneSet.load(config.eval_set), None, rng, config.task)
-    before = evaluate_model(model, tokenizer, processor, evaluation_set)
+    before = evaluate_model(model, tokenizer, processor, evaluation_set, qformer_tokenizer=qformer_tokenizer)
     echo(f"before: {before.summary()}")
 
     lora = LoraConfig(
@@ -156,7 +154,9 @@ def finetune(config: FinetuneConfig, echo: Any = print) -> FinetuneResult:
     merged.save_pretrained(out, safe_serialization=True)
     tokenizer.save_pretrained(out)
     processor.save_pretrained(out)
-    after = evaluate_model(merged, tokenizer, processor, evaluation_set)
+    if qformer_tokenizer is not None:
+        qformer_tokenizer.save_pretrained(out / "qformer_tokenizer")
+    after = evaluate_model(merged, tokenizer, processor, evaluation_set, qformer_tokenizer=qformer_tokenizer)
     echo(f"after:  {after.summary()}")
     summary = {"config": asdict(config), "before": before.to_dict(), "after": after.to_dict()}
     (out / "finetune.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")

@@ -2,7 +2,10 @@
 
 It is an ordinary ``Blip2ForConditionalGeneration`` with its own word-level tokenizer and a
 ``BlipImageProcessor``; ``save_small_blip2`` writes the same folder layout as a hub checkpoint,
-so the detector loads it with the code path a real ``blip2-opt-2.7b`` takes.
+so the detector loads it with the code path a real ``blip2-opt-2.7b`` takes. With
+``question_conditioned`` it is an ``InstructBlipForConditionalGeneration`` instead: the question
+is fed to the Q-Former too (its own copy of the tokenizer, right-padded, in ``qformer_tokenizer/``,
+as a hub InstructBLIP folder has it), so the query tokens keep what the asked sentence needs.
 
 Two defaults of transformers break training from scratch and are overridden: the vision tower's
 ``initializer_range`` (1e-10: every image would give the same features) and ``query_tokens``
@@ -126,12 +129,19 @@ def build_image_processor(spec: SmallBlip2Spec) -> Any:
 
 
 def build_small_blip2(
-    spec: SmallBlip2Spec, seed: int, extra_words: Iterable[str] = ()
+    spec: SmallBlip2Spec, seed: int, extra_words: Iterable[str] = (), question_conditioned: bool = False
 ) -> tuple[Any, Any, Any]:
     """A freshly initialised ``(model, tokenizer, image_processor)``; ``extra_words`` join the
-    vocabulary after the arm's words (see :func:`vocabulary`)."""
+    vocabulary after the arm's words (see :func:`vocabulary`); ``question_conditioned`` builds
+    the InstructBLIP form (the Q-Former reads the question, with the same words)."""
     import torch
-    from transformers import Blip2Config, Blip2ForConditionalGeneration, OPTConfig
+    from transformers import (
+        Blip2Config,
+        Blip2ForConditionalGeneration,
+        InstructBlipConfig,
+        InstructBlipForConditionalGeneration,
+        OPTConfig,
+    )
 
     tokenizer = build_tokenizer(extra_words)
     vision = {
@@ -144,14 +154,15 @@ def build_small_blip2(
         "initializer_range": 0.02,
     }
     qformer = {
-        "vocab_size": 8,  # the Q-Former's text embeddings are unused by Blip2ForConditionalGeneration
+        # BLIP-2's Q-Former never reads text; InstructBLIP's reads the question in these words.
+        "vocab_size": len(tokenizer) if question_conditioned else 8,
         "hidden_size": spec.qformer_hidden,
         "num_hidden_layers": spec.qformer_layers,
         "num_attention_heads": spec.heads,
         "intermediate_size": spec.qformer_hidden * spec.mlp_ratio,
         "hidden_dropout_prob": 0.0,  # dropout would draw from torch's global generator
         "attention_probs_dropout_prob": 0.0,
-        "max_position_embeddings": 32,
+        "max_position_embeddings": 64 if question_conditioned else 32,  # the question's tokens
         "cross_attention_frequency": 1,
         "pad_token_id": 0,
     }
@@ -170,14 +181,18 @@ def build_small_blip2(
         bos_token_id=tokenizer.bos_token_id,
         eos_token_id=tokenizer.eos_token_id,
     )
-    config = Blip2Config(
+    config_class = InstructBlipConfig if question_conditioned else Blip2Config
+    config = config_class(
         vision_config=vision,
         qformer_config=qformer,
         text_config=text.to_dict(),
         num_query_tokens=spec.num_query_tokens,
         image_token_index=tokenizer.convert_tokens_to_ids("<image>"),
     )
-    model = Blip2ForConditionalGeneration(config)
+    model_class = (
+        InstructBlipForConditionalGeneration if question_conditioned else Blip2ForConditionalGeneration
+    )
+    model = model_class(config)
     reinitialise(model, torch.Generator().manual_seed(seed))
     return model, tokenizer, build_image_processor(spec)
 
@@ -197,10 +212,52 @@ def reinitialise(model: Any, generator: Any) -> None:
 
 
 def save_small_blip2(model: Any, tokenizer: Any, image_processor: Any, folder: str | Path) -> Path:
-    """Write model (safetensors), tokenizer and image processor as a hub checkpoint folder."""
+    """Write model (safetensors), tokenizer and image processor as a hub checkpoint folder (an
+    InstructBLIP model's with its Q-Former's tokenizer, right-padded, in ``qformer_tokenizer/``)."""
     out = Path(folder)
     out.mkdir(parents=True, exist_ok=True)
     model.save_pretrained(out, safe_serialization=True)
     tokenizer.save_pretrained(out)
+    if model.config.model_type == "instructblip":
+        qformer_tokenizer(tokenizer).save_pretrained(out / "qformer_tokenizer")
     image_processor.save_pretrained(out)
     return out
+
+
+def qformer_tokenizer(tokenizer: Any) -> Any:
+    """The Q-Former's copy of ``tokenizer``: the same words, padded on the right (its position
+    embeddings count from the question's first token, as BERT's do)."""
+    import copy
+
+    copied = copy.deepcopy(tokenizer)
+    copied.padding_side = "right"
+    return copied
+
+
+def load_checkpoint(folder: str | Path, dtype: Any = None) -> tuple[Any, Any, Any, Any]:
+    """``(model, tokenizer, image_processor, qformer_tokenizer)`` of a local BLIP-2 or InstructBLIP
+    folder, as its config's ``model_type`` says (``qformer_tokenizer`` None for BLIP-2). Raises
+    the loaders' own errors (OSError, ValueError, ...) for the caller to word."""
+    import json
+
+    from transformers import (
+        AutoImageProcessor,
+        AutoTokenizer,
+        Blip2ForConditionalGeneration,
+        InstructBlipForConditionalGeneration,
+    )
+
+    path = Path(folder)
+    model_type = json.loads((path / "config.json").read_text(encoding="utf-8")).get("model_type")
+    instruct = model_type == "instructblip"
+    model_class: Any = InstructBlipForConditionalGeneration if instruct else Blip2ForConditionalGeneration
+    kwargs = {"dtype": dtype} if dtype is not None else {}
+    model = model_class.from_pretrained(path, local_files_only=True, **kwargs)
+    tokenizer = AutoTokenizer.from_pretrained(path, local_files_only=True)
+    processor = AutoImageProcessor.from_pretrained(path, local_files_only=True)
+    qformer = (
+        AutoTokenizer.from_pretrained(path, subfolder="qformer_tokenizer", local_files_only=True)
+        if instruct
+        else None
+    )
+    return model, tokenizer, processor, qformer

@@ -13,7 +13,9 @@ Slot words in the questions stand for the colours drawn on their image (``colour
 set without block slots (the humanoid's), ``TrainConfig.sentence_query_head`` teaches the query
 tokens every asked sentence's answer instead (``SentenceTargets``): without it the 8 tokens kept
 too little of what the tower sees (a probe read "the X is on the Y" at 88.6% from the tower's
-features, 76.5% from the tokens).
+features, 76.5% from the tokens). A question-conditioned model (InstructBLIP's form,
+``doremi_bt.vlm.image_features``) makes tokens per question, and its head is taught only the
+asked sentence's answer.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ import numpy as np
 
 from doremi_bt.vlm.colour_words import alignment_loss, slot_colours
 from doremi_bt.vlm.dataset import COLORS, SceneSet
+from doremi_bt.vlm.image_features import features_of_pixels, image_features, is_question_conditioned
 from doremi_bt.vlm.optim import StepLog, adamw, seeded_head, take_step, warmup_cosine
 from doremi_bt.vlm.pixels import pixels_from_uint8
 from doremi_bt.vlm.prompt import encode_questions, question_for
@@ -35,10 +38,13 @@ from doremi_bt.vlm.vision_stage import ROLES, describe_loss, role_targets, shift
 
 
 class QuestionBank:
-    """The questions of a scene set, tokenised once: rows of ids, masks, labels and scene indices."""
+    """The questions of a scene set, tokenised once: rows of ids, masks, labels and scene indices
+    (and, for a question-conditioned model, the Q-Former's ids and masks)."""
 
     def __init__(self, scenes: SceneSet, tokenizer: Any, model_config: Any) -> None:
         import torch
+
+        from doremi_bt.vlm.image_features import qformer_inputs
 
         texts = [question_for(q.text) for q in scenes.questions]
         ids, mask = encode_questions(
@@ -53,22 +59,16 @@ class QuestionBank:
         self.labels = torch.tensor([q.label for q in scenes.questions], dtype=torch.float32)
         self.scene = torch.tensor([q.scene for q in scenes.questions], dtype=torch.long)
         self.scene_rgb = torch.from_numpy(np.asarray(scenes.block_rgb, dtype=np.float32))
+        self.qformer = qformer_inputs(tokenizer, texts) if model_config.model_type == "instructblip" else None
 
     def __len__(self) -> int:
         return int(self.labels.shape[0])
 
-
-def image_features_from_vision(model: Any, vision_embeds: Any) -> Any:
-    """Q-Former + projection on precomputed vision-tower outputs (BLIP-2's get_image_features, step 2-3)."""
-    import torch
-    from transformers.models.blip_2.modeling_blip_2 import BaseModelOutputWithVisionQformerOutputs
-
-    query = model.query_tokens.expand(vision_embeds.shape[0], -1, -1)
-    mask = torch.ones(vision_embeds.shape[:-1], dtype=torch.long)
-    out = model.qformer(query_embeds=query, encoder_hidden_states=vision_embeds, encoder_attention_mask=mask)
-    return BaseModelOutputWithVisionQformerOutputs(
-        pooler_output=model.language_projection(out[0]), qformer_outputs=out
-    )
+    def qformer_rows(self, rows: Any) -> dict[str, Any] | None:
+        """The Q-Former's inputs of these question rows; None for a BLIP-2 model."""
+        if self.qformer is None:
+            return None
+        return {name: tensor[rows] for name, tensor in self.qformer.items()}
 
 
 def cached_vision_features(model: Any, processor: Any, images: np.ndarray, chunk: int = 256) -> Any:
@@ -116,7 +116,7 @@ class QueryTargets:
         self.role, self.below = role_targets(torch.from_numpy(scenes.supports))
         self.rgb = torch.from_numpy(np.asarray(scenes.block_rgb, dtype=np.float32))
 
-    def loss(self, head: Any, features: Any, images: Any) -> Any:
+    def loss(self, head: Any, features: Any, images: Any, rows: Any) -> Any:
         import torch
 
         order = self.order[images]
@@ -132,18 +132,27 @@ class QueryTargets:
 
 class SentenceTargets:
     """What the query tokens are taught on a set without block slots: each asked sentence's
-    answer, read by a per-sentence head pooled over the tokens (as stage 1 reads the tower)."""
+    answer, read by a per-sentence head pooled over the tokens (as stage 1 reads the tower).
+    With ``per_question`` (tokens made for one question each) only that question's sentence."""
 
-    def __init__(self, scenes: SceneSet) -> None:
+    def __init__(self, scenes: SceneSet, per_question: bool = False) -> None:
         import torch
 
         self.sentences, targets = sentence_targets(scenes)
         self.targets = torch.from_numpy(targets.astype(np.float32))
+        column = {text: k for k, text in enumerate(self.sentences)}
+        self.sentence_of_row = torch.tensor([column[q.text] for q in scenes.questions])
+        self.labels = torch.tensor([q.label for q in scenes.questions], dtype=torch.float32)
+        self.per_question = per_question
 
-    def loss(self, head: Any, features: Any, images: Any) -> Any:
+    def loss(self, head: Any, features: Any, images: Any, rows: Any) -> Any:
         import torch
 
-        logits = pooled_logits(head, features.qformer_outputs[0])
+        tokens = features.qformer_outputs[0][:, : features.pooler_output.shape[1]]
+        logits = pooled_logits(head, tokens)
+        if self.per_question:  # token row i was made for question rows[i]
+            asked_logit = logits.gather(1, self.sentence_of_row[rows][:, None])[:, 0]
+            return torch.nn.functional.binary_cross_entropy_with_logits(asked_logit, self.labels[rows])
         wanted = self.targets[images]
         asked = wanted >= 0
         return torch.nn.functional.binary_cross_entropy_with_logits(logits[asked], wanted[asked])
@@ -156,8 +165,8 @@ class QueryHead:
     head: Any
     targets: QueryTargets | SentenceTargets
 
-    def loss(self, features: Any, images: Any) -> Any:
-        return self.targets.loss(self.head, features, images)
+    def loss(self, features: Any, images: Any, rows: Any) -> Any:
+        return self.targets.loss(self.head, features, images, rows)
 
     def parameters(self) -> list[Any]:
         return list(self.head.parameters())
@@ -172,7 +181,7 @@ def query_support_head(
     if not block_slots and not sentences:
         return None
     if not block_slots:
-        targets = SentenceTargets(scenes)
+        targets = SentenceTargets(scenes, per_question=is_question_conditioned(model))
         return QueryHead(seeded_head(hidden, len(targets.sentences), seed + 2), targets)
     if model.config.num_query_tokens < len(COLORS):
         return None  # too few query tokens for one per block: no auxiliary loss
@@ -211,7 +220,8 @@ class _QuestionSteps:
 
     def step(self, features: Any, index: Any, rows: Any, images: Any) -> tuple[float, float]:
         """One optimiser step on a batch of questions (plus the query-support loss when there is a
-        head); returns its loss and accuracy."""
+        head); ``images`` are the set's indices of the feature rows' images (per image for BLIP-2,
+        per question row for InstructBLIP). Returns the loss and accuracy."""
         import torch
 
         from doremi_bt.vlm.detector import score_questions
@@ -223,7 +233,7 @@ class _QuestionSteps:
             )
         loss = torch.nn.functional.binary_cross_entropy_with_logits(log_odds, bank.labels[rows])
         if self.query_head is not None:
-            loss = loss + self.query_head.loss(features, images)
+            loss = loss + self.query_head.loss(features, images, rows)
         take_step(loss, self.optimizer, self.schedule, self.parameters)
         accuracy = ((log_odds.detach() > 0).float() == bank.labels[rows]).float().mean()
         return float(loss.detach()), float(accuracy)
@@ -260,8 +270,10 @@ def train_language(
         rows = torch.from_numpy(rng.integers(0, len(bank), size=config.batch_questions))
         scenes_in = bank.scene[rows]
         unique, index = torch.unique(scenes_in, return_inverse=True)
-        features = image_features_from_vision(model, cache[unique].float())
-        loss, accuracy = question_steps.step(features, index, rows, unique)
+        questions = bank.qformer_rows(rows)
+        features, index = image_features(model, cache[unique].float(), index, questions)
+        feature_images = unique if questions is None else scenes_in
+        loss, accuracy = question_steps.step(features, index, rows, feature_images)
         progress.add(step, loss, accuracy)
         if (step + 1) % config.checkpoint_every == 0:
             checkpoint(f"language step {step + 1}")
@@ -305,8 +317,10 @@ def train_joint(
         index = torch.tensor([i for i, s in enumerate(chosen) for _ in by_scene[int(s)]])
         images, _ = shifted(scenes.images[chosen], scenes.masks[chosen], shift_px, rng)
         pixels = pixels_from_uint8(images, processor)
-        features = model.get_image_features(pixel_values=pixels, return_dict=True)
-        loss, accuracy = question_steps.step(features, index, rows, torch.from_numpy(chosen))
+        questions = bank.qformer_rows(rows)
+        features, index = features_of_pixels(model, pixels, index, questions)
+        feature_images = torch.from_numpy(chosen) if questions is None else bank.scene[rows]
+        loss, accuracy = question_steps.step(features, index, rows, feature_images)
         progress.add(step, loss, accuracy)
         if checkpoint is not None and (step + 1) % checkpoint_every == 0:
             checkpoint(f"{label} step {step + 1}")

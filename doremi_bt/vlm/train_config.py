@@ -42,6 +42,9 @@ class TrainConfig:
     # Q-Former query tokens (the image tokens the language model reads); None: the model
     # spec's (8). More tokens keep more of the tower's view for the answers (docs/vlm.md).
     query_tokens: int | None = None
+    # Sets without block masks: the Q-Former reads the question too (InstructBLIP's form,
+    # ``doremi_bt.vlm.image_features``), so its tokens keep what the asked sentence needs.
+    question_conditioned: bool = False
 
     def __post_init__(self) -> None:
         for name in ("vision_steps", "language_steps", "joint_steps"):

@@ -1,0 +1,105 @@
+"""A question-conditioned detector (InstructBLIP's form): the Q-Former reads the question, so
+each question on an image gets image tokens of its own, scored alike in training, evaluation
+and the detector."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("torch")
+pytest.importorskip("transformers")
+
+import torch
+
+from doremi_bt.errors import ConfigError
+from doremi_bt.vlm.dataset import DatasetConfig, SceneSet
+from doremi_bt.vlm.prompt import question_for
+
+
+@pytest.fixture(scope="module")
+def conditioned_model(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    from doremi_bt.vlm.train import train
+    from doremi_bt.vlm.train_config import TrainConfig, tiny_config
+    from robots.humanoid_scenes import generate_humanoid_scenes
+
+    folder = tmp_path_factory.mktemp("conditioned")
+    scenes = generate_humanoid_scenes(
+        DatasetConfig(scenes=12, image_size_px=32, seed=0, questions_per_scene=4)
+    )
+    path = scenes.save(folder / "train.npz")
+    config = TrainConfig(
+        str(path), str(folder / "model"), question_conditioned=True, sentence_query_head=True
+    )
+    lines: list[str] = []
+    out = train(tiny_config(config), echo=lines.append)
+    assert "language step 3/3" in "\n".join(lines) and "joint step 2/2" in "\n".join(lines)
+    return path, out
+
+
+def test_the_detector_loads_it_as_instructblip_with_its_qformer_tokenizer(
+    conditioned_model: tuple[Path, Path],
+) -> None:
+    from doremi_bt.vlm.detector import Blip2Detector
+
+    _, out = conditioned_model
+    detector = Blip2Detector(out)
+    assert detector.instruct and type(detector.model).__name__ == "InstructBlipForConditionalGeneration"
+    assert detector.qformer_tokenizer is not None
+    assert detector.qformer_tokenizer.get_vocab() == detector.tokenizer.get_vocab()  # the same words
+
+
+def test_each_question_gets_its_own_tokens_whatever_it_is_padded_beside(
+    conditioned_model: tuple[Path, Path],
+) -> None:
+    from doremi_bt.vlm.detector import Blip2Detector
+    from doremi_bt.vlm.image_features import features_of_pixels, qformer_inputs
+
+    path, out = conditioned_model
+    detector = Blip2Detector(out)
+    image = SceneSet.load(path).images[0]
+    short = question_for("The robot is holding the box")
+    long = question_for("The apple is on the dining table")
+    pixels = detector.pixel_values([image])
+    with torch.inference_mode():
+        both, index = features_of_pixels(
+            detector.model,
+            pixels,
+            torch.zeros(2, dtype=torch.long),
+            qformer_inputs(detector.qformer_tokenizer, [short, long]),
+        )
+        alone, _ = features_of_pixels(
+            detector.model,
+            pixels,
+            torch.zeros(1, dtype=torch.long),
+            qformer_inputs(detector.qformer_tokenizer, [short]),
+        )
+    tokens = both.pooler_output
+    assert index.tolist() == [0, 1] and tokens.shape[:2] == (2, detector.num_query_tokens)
+    assert not torch.allclose(tokens[0], tokens[1])  # the question changes what the tokens keep
+    torch.testing.assert_close(tokens[0], alone.pooler_output[0])  # padding beside a longer one does not
+
+
+def test_the_detector_answers_as_the_evaluation_scores(conditioned_model: tuple[Path, Path]) -> None:
+    from doremi_bt.vlm.detector import Blip2Detector
+    from doremi_bt.vlm.evaluate import model_probabilities
+
+    path, out = conditioned_model
+    detector = Blip2Detector(out)
+    scenes = SceneSet.load(path)
+    expected = model_probabilities(
+        detector.model,
+        detector.tokenizer,
+        detector.image_processor,
+        scenes,
+        qformer_tokenizer=detector.qformer_tokenizer,
+    )
+    for scene in range(3):
+        rows = [r for r, q in enumerate(scenes.questions) if q.scene == scene]
+        said = detector.probabilities(
+            scenes.images[scene], [question_for(scenes.questions[r].text) for r in rows]
+        )
+        assert said == pytest.approx([expected[r] for r in rows], abs=1e-5)
+    with pytest.raises(ConfigError, match="accepted for it: views=1"):
+        model_probabilities(detector.model, detector.tokenizer, detector.image_processor, scenes, views=2)
