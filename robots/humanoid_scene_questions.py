@@ -36,7 +36,7 @@ KINDS: tuple[str, ...] = (
     f"{MOVE_BOX}:on_table",
     f"{PREPARE_FOOD}:holding",
     f"{PREPARE_FOOD}:on_table",
-    f"{COURSE}:standing",  # asked on every walk; only episode frames ask it (falls are not posed)
+    f"{COURSE}:standing",  # asked on every walk: the course's chase-camera layouts and episode frames
     f"{MOVE_BOX}:standing",
     f"{PREPARE_FOOD}:standing",
 )

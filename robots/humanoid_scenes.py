@@ -84,6 +84,13 @@ CORRIDOR_EDGE_M = 0.5 + OBSTACLE_HALF_M[1]  # [m] wall centre offset where its e
 EPISODE_DROP_PROBS = (0.0, 0.02, 0.05, 0.1)
 # Of the move-box and prepare-food layouts: the camera shown ("standing" is near-certain, so few).
 VIEW_SHARES: dict[str, float] = {"hands": 0.42, "place": 0.45, "chase": 0.13}
+# Of the obstacle-course layouts: the chase camera, asking "The robot is standing" (asked on every
+# walk of the course too), the other walls as the layout placed them; and of those, a wall at
+# any bearing beside the robot, as after a turn away from one (between the robot and the camera
+# at times: a model that had seen walls only ahead read a standing robot as fallen behind one).
+COURSE_CHASE_SHARE = 0.13
+WALL_BESIDE_SHARE = 0.7
+WALL_BESIDE_M = (1.2, 3.0)  # [m] from the torso to the wall's centre: clear of the robot at any angle
 OTHER_PLACE_SHARE = 0.2  # of the place views: aimed at a receptacle other than the layout's table
 
 
@@ -224,6 +231,14 @@ class RandomHumanoidScenes:
         self.world.set_torso_pose((float(x), float(y), float(rng.uniform(0.15, 0.25))), rpy)
         self.world._fallen = True  # what a fall sets when the world steps (robots.humanoid_world)
 
+    def _wall_beside(self, rng: np.random.Generator) -> None:
+        """The second wall at any bearing and angle around the robot (see ``WALL_BESIDE_SHARE``)."""
+        bearing = float(rng.uniform(-math.pi, math.pi))
+        xy = self.world.torso_position()[:2] + rng.uniform(*WALL_BESIDE_M) * np.array(
+            [math.cos(bearing), math.sin(bearing)]
+        )
+        self._set_obstacle(1, xy, float(rng.uniform(-math.pi, math.pi)))
+
     def _out_on_the_floor(self, rng: np.random.Generator) -> None:
         """The robot between places, facing anywhere: a walk with (or without) its load, no table in
         front (facing a table only, the detector learnt "holding" from the table behind the load)."""
@@ -304,6 +319,8 @@ class RandomHumanoidScenes:
             family
         ](streams.layouts)
         camera, place = self._pick_view(family, table, streams.layouts)
+        if family == COURSE and camera == "chase" and streams.layouts.random() < WALL_BESIDE_SHARE:
+            self._wall_beside(streams.layouts)
         candidates = [
             (kind, text)
             for kind, text in set_sentences(family, objects)
@@ -325,7 +342,7 @@ class RandomHumanoidScenes:
     def _pick_view(self, family: str, table: str, rng: np.random.Generator) -> tuple[str, str | None]:
         """(camera, place aimed at) that shows this layout (see ``VIEW_SHARES``)."""
         if family == COURSE:
-            return "head", None
+            return ("chase", None) if rng.random() < COURSE_CHASE_SHARE else ("head", None)
         camera = str(rng.choice(list(VIEW_SHARES), p=list(VIEW_SHARES.values())))
         if camera != "place":
             return camera, None

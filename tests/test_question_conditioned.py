@@ -103,3 +103,22 @@ def test_the_detector_answers_as_the_evaluation_scores(conditioned_model: tuple[
         assert said == pytest.approx([expected[r] for r in rows], abs=1e-5)
     with pytest.raises(ConfigError, match="accepted for it: views=1"):
         model_probabilities(detector.model, detector.tokenizer, detector.image_processor, scenes, views=2)
+
+
+def test_a_lora_fine_tune_keeps_it_question_conditioned(
+    conditioned_model: tuple[Path, Path], tmp_path: Path
+) -> None:
+    from doremi_bt.vlm.detector import Blip2Detector
+    from doremi_bt.vlm.finetune import FinetuneConfig, finetune
+
+    path, out = conditioned_model
+    config = FinetuneConfig(
+        str(out), str(path), str(path), str(tmp_path / "ft"), pairs=8, steps=2, batch_images=2
+    )
+    result = finetune(config, echo=lambda line: None)
+    assert result.trainable_parameters > 0 and result.after.overall.total == result.before.overall.total
+    adapted = Blip2Detector(result.out_dir)
+    assert adapted.instruct and (result.out_dir / "qformer_tokenizer").is_dir()
+    image = SceneSet.load(path).images[0]
+    [probability] = adapted.probabilities(image, [question_for("The robot is holding the box")])
+    assert 0.0 <= probability <= 1.0

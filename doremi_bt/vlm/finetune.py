@@ -133,7 +133,7 @@ def finetune(config: FinetuneConfig, echo: Any = print) -> FinetuneResult:
     _seed_lora(peft_model, torch.Generator().manual_seed(config.seed))
     trainable = sum(p.numel() for p in peft_model.parameters() if p.requires_grad)
     echo(f"LoRA rank {config.rank}: {trainable:,} trainable parameters, {len(adapt.questions)} pairs")
-    bank = QuestionBank(adapt, tokenizer, model.config)
+    bank = QuestionBank(adapt, tokenizer, model.config, qformer_tokenizer)
     train_joint(
         peft_model,
         processor,

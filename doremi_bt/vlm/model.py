@@ -181,7 +181,7 @@ def build_small_blip2(
         bos_token_id=tokenizer.bos_token_id,
         eos_token_id=tokenizer.eos_token_id,
     )
-    config_class = InstructBlipConfig if question_conditioned else Blip2Config
+    config_class: Any = InstructBlipConfig if question_conditioned else Blip2Config
     config = config_class(
         vision_config=vision,
         qformer_config=qformer,
@@ -189,7 +189,7 @@ def build_small_blip2(
         num_query_tokens=spec.num_query_tokens,
         image_token_index=tokenizer.convert_tokens_to_ids("<image>"),
     )
-    model_class = (
+    model_class: Any = (
         InstructBlipForConditionalGeneration if question_conditioned else Blip2ForConditionalGeneration
     )
     model = model_class(config)

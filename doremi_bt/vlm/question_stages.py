@@ -39,9 +39,12 @@ from doremi_bt.vlm.vision_stage import ROLES, describe_loss, role_targets, shift
 
 class QuestionBank:
     """The questions of a scene set, tokenised once: rows of ids, masks, labels and scene indices
-    (and, for a question-conditioned model, the Q-Former's ids and masks)."""
+    (and, for a question-conditioned model, the Q-Former's ids and masks, from
+    ``qformer_tokenizer``, by default ``tokenizer``: a small model's Q-Former reads the same words)."""
 
-    def __init__(self, scenes: SceneSet, tokenizer: Any, model_config: Any) -> None:
+    def __init__(
+        self, scenes: SceneSet, tokenizer: Any, model_config: Any, qformer_tokenizer: Any = None
+    ) -> None:
         import torch
 
         from doremi_bt.vlm.image_features import qformer_inputs
@@ -59,7 +62,8 @@ class QuestionBank:
         self.labels = torch.tensor([q.label for q in scenes.questions], dtype=torch.float32)
         self.scene = torch.tensor([q.scene for q in scenes.questions], dtype=torch.long)
         self.scene_rgb = torch.from_numpy(np.asarray(scenes.block_rgb, dtype=np.float32))
-        self.qformer = qformer_inputs(tokenizer, texts) if model_config.model_type == "instructblip" else None
+        conditioned = model_config.model_type == "instructblip"
+        self.qformer = qformer_inputs(qformer_tokenizer or tokenizer, texts) if conditioned else None
 
     def __len__(self) -> int:
         return int(self.labels.shape[0])
