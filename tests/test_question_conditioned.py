@@ -122,3 +122,15 @@ def test_a_lora_fine_tune_keeps_it_question_conditioned(
     image = SceneSet.load(path).images[0]
     [probability] = adapted.probabilities(image, [question_for("The robot is holding the box")])
     assert 0.0 <= probability <= 1.0
+
+
+def test_resuming_asks_for_the_form_the_model_was_trained_in(
+    conditioned_model: tuple[Path, Path], tmp_path: Path
+) -> None:
+    from doremi_bt.vlm.train import train
+    from doremi_bt.vlm.train_config import TrainConfig, tiny_config
+
+    path, out = conditioned_model
+    config = tiny_config(TrainConfig(str(path), str(tmp_path / "m"), resume_from=str(out)))
+    with pytest.raises(ConfigError, match=r"InstructBLIP .* resuming it with --question-conditioned"):
+        train(config, echo=None)

@@ -104,6 +104,25 @@ def _check_same_vocabulary(tokenizer: Any, folder: str) -> None:
         )
 
 
+def _check_same_form(folder: str, question_conditioned: bool) -> None:
+    """A resumed model must be of the form this run builds (BLIP-2, or InstructBLIP with
+    ``--question-conditioned``): their Q-Formers hold different weights."""
+    try:
+        model_type = json.loads((Path(folder) / "config.json").read_text(encoding="utf-8")).get("model_type")
+    except (OSError, ValueError, AttributeError):
+        raise ConfigError(
+            f"{folder!r} has no readable config.json; accepted: a model folder from train"
+        ) from None
+    if (model_type == "instructblip") != question_conditioned:
+        instruct = model_type == "instructblip"
+        form = "an InstructBLIP (question-conditioned)" if instruct else f"a {model_type}"
+        wanted = "with" if instruct else "without"
+        raise ConfigError(
+            f"{folder!r} is {form} model; accepted: resuming it {wanted} --question-conditioned "
+            "(the form it was trained in)"
+        )
+
+
 def has_block_masks(scenes: SceneSet) -> bool:
     """Whether any image has a block pixel: the arm's stage-1 and query-head targets exist."""
     return bool((scenes.masks >= 0).any())
@@ -177,6 +196,7 @@ def train(
         (out / "training.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
 
     if config.resume_from:
+        _check_same_form(config.resume_from, config.question_conditioned)
         _check_same_vocabulary(tokenizer, config.resume_from)
         with colour_words.plain_embeddings(model):
             _load_weights(model, config.resume_from, "")
