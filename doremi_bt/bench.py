@@ -37,6 +37,7 @@ from doremi_bt.progress import Progress
 from doremi_bt.registry import DETECTORS, PLANNERS, STRATEGIES, TASKS
 from doremi_bt.runner import RunSpec, make_task, run, split_spec
 from doremi_bt.strategy_spec import parse_strategy_spec, strategy_name
+from doremi_bt.sweep_weights import check_detector_weights
 from doremi_bt.world_cache import WorldCache
 
 BACKENDS = ("process", "ray")
@@ -405,6 +406,8 @@ def run_sweep(
     if backend == "ray" and address:
         check_ray_address(address)  # Ray itself would retry for minutes without a word
     path = Path(out_dir) / "episodes.csv"
+    ran = {row["detector"] for row in read_rows(path)}
+    check_detector_weights((job.detector for job in all_jobs), Path(out_dir), ran)  # before the CSV
     sink = EpisodeSink(path, retry={job.key for job in all_jobs})
     todo = [job for job in all_jobs if job.key not in sink.done]
     workers = min(workers, max(len(todo), 1))  # no idle processes: at most one per episode
