@@ -31,7 +31,8 @@ def _folders(spec: str) -> list[Path]:
     name, _, rest = spec.partition(":")
     name = name.strip()
     if name == "vlm":
-        from doremi_bt.vlm.bundled import BUNDLED_WEIGHTS, HUMANOID_WEIGHTS
+        from doremi_bt.vlm.bundled import HUMANOID_WEIGHTS
+        from doremi_bt.vlm.detector import BUNDLED_WEIGHTS
 
         return [BUNDLED_WEIGHTS, HUMANOID_WEIGHTS]
     if name == "blip2" and rest.strip():
