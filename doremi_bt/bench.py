@@ -406,8 +406,9 @@ def run_sweep(
     if backend == "ray" and address:
         check_ray_address(address)  # Ray itself would retry for minutes without a word
     path = Path(out_dir) / "episodes.csv"
-    ran = {row["detector"] for row in read_rows(path)}
-    check_detector_weights((job.detector for job in all_jobs), Path(out_dir), ran)  # before the CSV
+    ran = {(row["detector"], row["task"]) for row in read_rows(path)}
+    runs = ((job.detector, job.setting.task) for job in all_jobs)
+    check_detector_weights(runs, Path(out_dir), ran)  # before the CSV is rewritten
     sink = EpisodeSink(path, retry={job.key for job in all_jobs})
     todo = [job for job in all_jobs if job.key not in sink.done]
     workers = min(workers, max(len(todo), 1))  # no idle processes: at most one per episode

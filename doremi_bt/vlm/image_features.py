@@ -12,10 +12,13 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
+INSTRUCTBLIP = "instructblip"  # the config's model_type of a question-conditioned model
 
-def is_question_conditioned(model: Any) -> bool:
-    """Whether the model's Q-Former reads the question (an InstructBLIP model)."""
-    return str(getattr(model.config, "model_type", "")) == "instructblip"
+
+def is_question_conditioned(model_or_config: Any) -> bool:
+    """Whether the model (or its config) has a Q-Former that reads the question (InstructBLIP)."""
+    config = getattr(model_or_config, "config", model_or_config)
+    return str(getattr(config, "model_type", "")) == INSTRUCTBLIP
 
 
 def qformer_inputs(qformer_tokenizer: Any, questions: Sequence[str]) -> dict[str, Any]:

@@ -14,6 +14,7 @@ Two defaults of transformers break training from scratch and are overridden: the
 
 from __future__ import annotations
 
+import json
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,6 +23,7 @@ from typing import Any
 from doremi_bt.errors import ConfigError
 from doremi_bt.vlm.colours import NAMED_COLOURS
 from doremi_bt.vlm.dataset import DEFAULT_IMAGE_SIZE_PX
+from doremi_bt.vlm.image_features import INSTRUCTBLIP, is_question_conditioned
 
 SPECIAL_TOKENS = ("<pad>", "<unk>", "<s>", "</s>", "<image>")
 QUESTION_WORDS = (
@@ -218,7 +220,7 @@ def save_small_blip2(model: Any, tokenizer: Any, image_processor: Any, folder: s
     out.mkdir(parents=True, exist_ok=True)
     model.save_pretrained(out, safe_serialization=True)
     tokenizer.save_pretrained(out)
-    if model.config.model_type == "instructblip":
+    if is_question_conditioned(model):
         qformer_tokenizer(tokenizer).save_pretrained(out / "qformer_tokenizer")
     image_processor.save_pretrained(out)
     return out
@@ -234,12 +236,20 @@ def qformer_tokenizer(tokenizer: Any) -> Any:
     return copied
 
 
+def folder_model_type(folder: str | Path) -> str | None:
+    """The ``model_type`` of a checkpoint folder's config.json (None when it names none); raises
+    OSError or ValueError when the file cannot be read as a JSON object."""
+    config = json.loads((Path(folder) / "config.json").read_text(encoding="utf-8"))
+    if not isinstance(config, dict):
+        raise ValueError("config.json holds no JSON object")
+    model_type = config.get("model_type")
+    return str(model_type) if model_type is not None else None
+
+
 def load_checkpoint(folder: str | Path, dtype: Any = None) -> tuple[Any, Any, Any, Any]:
     """``(model, tokenizer, image_processor, qformer_tokenizer)`` of a local BLIP-2 or InstructBLIP
     folder, as its config's ``model_type`` says (``qformer_tokenizer`` None for BLIP-2). Raises
     the loaders' own errors (OSError, ValueError, ...) for the caller to word."""
-    import json
-
     from transformers import (
         AutoImageProcessor,
         AutoTokenizer,
@@ -248,8 +258,7 @@ def load_checkpoint(folder: str | Path, dtype: Any = None) -> tuple[Any, Any, An
     )
 
     path = Path(folder)
-    model_type = json.loads((path / "config.json").read_text(encoding="utf-8")).get("model_type")
-    instruct = model_type == "instructblip"
+    instruct = folder_model_type(path) == INSTRUCTBLIP
     model_class: Any = InstructBlipForConditionalGeneration if instruct else Blip2ForConditionalGeneration
     kwargs = {"dtype": dtype} if dtype is not None else {}
     model = model_class.from_pretrained(path, local_files_only=True, **kwargs)

@@ -62,7 +62,7 @@ class QuestionBank:
         self.labels = torch.tensor([q.label for q in scenes.questions], dtype=torch.float32)
         self.scene = torch.tensor([q.scene for q in scenes.questions], dtype=torch.long)
         self.scene_rgb = torch.from_numpy(np.asarray(scenes.block_rgb, dtype=np.float32))
-        conditioned = model_config.model_type == "instructblip"
+        conditioned = is_question_conditioned(model_config)
         self.qformer = qformer_inputs(qformer_tokenizer or tokenizer, texts) if conditioned else None
 
     def __len__(self) -> int:

@@ -36,9 +36,11 @@ import numpy as np
 from doremi_bt.errors import ConfigError
 from doremi_bt.vlm import colour_words
 from doremi_bt.vlm.dataset import SceneSet
+from doremi_bt.vlm.image_features import INSTRUCTBLIP
 from doremi_bt.vlm.model import (
     SmallBlip2Spec,
     build_small_blip2,
+    folder_model_type,
     question_words,
     save_small_blip2,
     vocabulary,
@@ -108,13 +110,13 @@ def _check_same_form(folder: str, question_conditioned: bool) -> None:
     """A resumed model must be of the form this run builds (BLIP-2, or InstructBLIP with
     ``--question-conditioned``): their Q-Formers hold different weights."""
     try:
-        model_type = json.loads((Path(folder) / "config.json").read_text(encoding="utf-8")).get("model_type")
-    except (OSError, ValueError, AttributeError):
+        model_type = folder_model_type(folder)
+    except (OSError, ValueError):
         raise ConfigError(
             f"{folder!r} has no readable config.json; accepted: a model folder from train"
         ) from None
-    if (model_type == "instructblip") != question_conditioned:
-        instruct = model_type == "instructblip"
+    instruct = model_type == INSTRUCTBLIP
+    if instruct != question_conditioned:
         form = "an InstructBLIP (question-conditioned)" if instruct else f"a {model_type}"
         wanted = "with" if instruct else "without"
         raise ConfigError(
