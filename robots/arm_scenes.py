@@ -357,8 +357,9 @@ class EpisodeFrames:
         }
         if rng.random() < 0.75:
             task = "stack"
-            if rng.random() >= 0.5:  # else the default brown, red, green tower
-                options["order"] = ",".join(self._colours(int(rng.choice([2, 3, 3, 4]))))
+            # Half the orders are 4-block towers: crowded scenes are where holding is misread.
+            if rng.random() >= 0.25:  # else the default brown, red, green tower
+                options["order"] = ",".join(self._colours(int(rng.choice([2, 3, 4, 4]))))
             options["place_noise_cm"] = float(rng.choice(EPISODE_PLACE_NOISE_CM))
         else:
             task = "pick-place"

@@ -137,7 +137,10 @@ def test_colour_free_targets_say_role_and_order_without_naming_colours() -> None
     assert left_to_right_slots(masks).tolist() == [[3, 0, -1, -1, -1]]
 
 
-def test_saved_colour_words_answer_as_in_training_and_ground_every_lexicon_colour(tmp_path: object) -> None:
+@pytest.mark.parametrize("question_conditioned", [False, True], ids=["blip2", "instructblip"])
+def test_saved_colour_words_answer_as_in_training_and_ground_every_lexicon_colour(
+    tmp_path: object, question_conditioned: bool
+) -> None:
     from pathlib import Path
 
     from doremi_bt.plan import Constraint
@@ -148,8 +151,10 @@ def test_saved_colour_words_answer_as_in_training_and_ground_every_lexicon_colou
     spec = SmallBlip2Spec(
         image_size_px=32, patch_size_px=8, vision_hidden=32, qformer_hidden=32, text_hidden=32
     )
-    model, tokenizer, processor = build_small_blip2(spec, seed=0)
+    model, tokenizer, processor = build_small_blip2(spec, seed=0, question_conditioned=question_conditioned)
     embedding = colour_words.install(model, tokenizer, seed=0)
+    readers = [model.language_model] + ([model.qformer] if question_conditioned else [])
+    assert all(isinstance(r.get_input_embeddings(), colour_words.ColourWordEmbedding) for r in readers)
     ids = torch.tensor([tokenizer.convert_tokens_to_ids(["red", "orange", "block"])])
     lexicon = embedding(ids)
     other = torch.tensor([[[0.1, 0.9, 0.9]] * len(COLORS)])
@@ -169,11 +174,21 @@ def test_saved_colour_words_answer_as_in_training_and_ground_every_lexicon_colou
     assert isinstance(model.language_model.get_input_embeddings(), colour_words.ColourWordEmbedding)
     loaded = Blip2Detector(folder)
     np.testing.assert_allclose(loaded.detect(frame, asked), saved, atol=1e-6)
-    table = loaded.model.language_model.get_input_embeddings().weight
-    baked = table[tokenizer.convert_tokens_to_ids(list(NAMED_COLOURS))]
-    torch.testing.assert_close(
-        baked, embedding(torch.tensor([tokenizer.convert_tokens_to_ids(list(NAMED_COLOURS))]))[0]
-    )
+    lexicon_ids = torch.tensor([tokenizer.convert_tokens_to_ids(list(NAMED_COLOURS))])
+    loaded_readers = [loaded.model.language_model] + ([loaded.model.qformer] if question_conditioned else [])
+    for reader, saved_reader in zip(readers, loaded_readers, strict=True):
+        # the Q-Former's colour words too: the colours' rows, not rows learned per word
+        table = saved_reader.get_input_embeddings().weight
+        torch.testing.assert_close(table[lexicon_ids[0]], reader.get_input_embeddings()(lexicon_ids)[0])
+    colour_words.save_state(model, folder)
+    fresh, _, _ = build_small_blip2(spec, seed=1, question_conditioned=question_conditioned)
+    colour_words.install(fresh, tokenizer, seed=1)
+    assert colour_words.load_state(fresh, folder)
+    restored_readers = [fresh.language_model] + ([fresh.qformer] if question_conditioned else [])
+    for reader, restored in zip(readers, restored_readers, strict=True):
+        torch.testing.assert_close(
+            restored.get_input_embeddings().net.state_dict(), reader.get_input_embeddings().net.state_dict()
+        )
 
 
 def test_eval_rows_for_unseen_colours_and_a_moved_camera() -> None:

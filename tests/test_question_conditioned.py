@@ -82,7 +82,7 @@ def test_each_question_gets_its_own_tokens_whatever_it_is_padded_beside(
 
 
 def test_the_detector_answers_as_the_evaluation_scores(conditioned_model: tuple[Path, Path]) -> None:
-    from doremi_bt.vlm.detector import Blip2Detector
+    from doremi_bt.vlm.detector import Blip2Detector, DetectorOptions
     from doremi_bt.vlm.evaluate import model_probabilities
 
     path, out = conditioned_model
@@ -101,8 +101,21 @@ def test_the_detector_answers_as_the_evaluation_scores(conditioned_model: tuple[
             scenes.images[scene], [question_for(scenes.questions[r].text) for r in rows]
         )
         assert said == pytest.approx([expected[r] for r in rows], abs=1e-5)
-    with pytest.raises(ConfigError, match="accepted for it: views=1"):
-        model_probabilities(detector.model, detector.tokenizer, detector.image_processor, scenes, views=2)
+    # Two views: each question is asked of both shifted copies and the tokens averaged, the same
+    # through the set's path and the detector's.
+    two = model_probabilities(
+        detector.model,
+        detector.tokenizer,
+        detector.image_processor,
+        scenes,
+        views=2,
+        qformer_tokenizer=detector.qformer_tokenizer,
+    )
+    assert two != pytest.approx(expected, abs=1e-6)
+    shifted = Blip2Detector(out, DetectorOptions(views=2))
+    rows = [r for r, q in enumerate(scenes.questions) if q.scene == 0]
+    said = shifted.probabilities(scenes.images[0], [question_for(scenes.questions[r].text) for r in rows])
+    assert said == pytest.approx([two[r] for r in rows], abs=1e-5)
 
 
 def test_a_lora_fine_tune_keeps_it_question_conditioned(

@@ -98,7 +98,7 @@ def add_commands(subparsers: Any) -> None:
     train.add_argument(
         "--question-conditioned",
         action="store_true",
-        help="humanoid sets: the Q-Former reads the question too (InstructBLIP's form)",
+        help="the Q-Former reads the question too (InstructBLIP's form; arm sets: its colour words too)",
     )
 
     evaluate = commands.add_parser("eval", help="accuracy and TP/FN/FP/TN on a scene set")

@@ -6,7 +6,9 @@ embedded from the colour that slot is drawn in on that image (random colours for
 training images), so the model must match the colour in the question against the colours in the
 picture. Before saving, every colour word of the lexicon (``doremi_bt.vlm.colours``) gets the
 row its colour gives (``bake``), so the saved folder is an ordinary BLIP-2 checkpoint and a
-colour the training images never showed still has a grounded meaning.
+colour the training images never showed still has a grounded meaning. A question-conditioned
+model (InstructBLIP's form) reads the question in its Q-Former too; its colour words get a
+network of their own in the same way, so the query tokens look for the colour the question names.
 """
 
 from __future__ import annotations
@@ -20,9 +22,11 @@ import torch
 
 from doremi_bt.vlm.colours import NAMED_COLOURS, colour_rgb
 from doremi_bt.vlm.dataset import COLORS
+from doremi_bt.vlm.image_features import is_question_conditioned
 
 FOURIER_BANDS = (1.0, 2.0, 4.0)  # colour features: rgb, then sin/cos of pi * band * rgb
-STATE_FILE = "colour_words.safetensors"  # the colour network beside a checkpoint (to resume)
+STATE_FILE = "colour_words.safetensors"  # the colour networks beside a checkpoint (to resume)
+QFORMER_PREFIX = "qformer."  # the Q-Former's colour network's weights in STATE_FILE
 
 
 def colour_features(rgb: torch.Tensor) -> torch.Tensor:
@@ -31,7 +35,7 @@ def colour_features(rgb: torch.Tensor) -> torch.Tensor:
 
 
 class ColourWordEmbedding(torch.nn.Module):
-    """OPT's token embedding with the colour words' rows computed from their colours.
+    """A token embedding (OPT's, or the Q-Former's) with the colour words' rows computed from their colours.
 
     ``row_rgb`` (rows, len(COLORS), 3), when set, gives the colour each slot word stands for in
     each input row; otherwise a colour word stands for its lexicon colour."""
@@ -114,62 +118,91 @@ def alignment_loss(model: Any, image_tokens: torch.Tensor, rgb: torch.Tensor, va
     return torch.nn.functional.cross_entropy(similarity[rows], target[rows])
 
 
+def _readers(model: Any) -> list[tuple[str, Any]]:
+    """The modules that embed question words, with the prefix of their colour network's saved
+    weights: the language model, and the Q-Former where it reads the question."""
+    readers = [("", model.language_model)]
+    if is_question_conditioned(model):
+        readers.append((QFORMER_PREFIX, model.qformer))
+    return readers
+
+
+def _installed(model: Any) -> list[tuple[str, Any, ColourWordEmbedding]]:
+    return [
+        (prefix, reader, embedding)
+        for prefix, reader in _readers(model)
+        if isinstance(embedding := reader.get_input_embeddings(), ColourWordEmbedding)
+    ]
+
+
 def install(model: Any, tokenizer: Any, seed: int) -> ColourWordEmbedding:
-    """Put a colour-word embedding in front of the model's language model (training)."""
-    current = model.language_model.get_input_embeddings()
-    if isinstance(current, ColourWordEmbedding):
-        return current
-    embedding = ColourWordEmbedding(current, tokenizer, seed)
-    model.language_model.set_input_embeddings(embedding)
-    return embedding
+    """Put a colour-word embedding in front of each reader of the question (training); returns
+    the language model's."""
+    for offset, (_, reader) in enumerate(_readers(model)):
+        current = reader.get_input_embeddings()
+        if not isinstance(current, ColourWordEmbedding):
+            reader.set_input_embeddings(ColourWordEmbedding(current, tokenizer, seed + 10 * offset))
+    return cast(ColourWordEmbedding, model.language_model.get_input_embeddings())
 
 
 @contextmanager
 def plain_embeddings(model: Any) -> Any:
-    """Within: the colour rows baked and the plain table in place (save_pretrained writes an
-    ordinary checkpoint); afterwards the colour-word embedding is back."""
-    current = model.language_model.get_input_embeddings()
-    if not isinstance(current, ColourWordEmbedding):
-        yield
-        return
-    current.bake()
-    model.language_model.set_input_embeddings(current.table)
+    """Within: the colour rows baked and the plain tables in place (save_pretrained writes an
+    ordinary checkpoint); afterwards the colour-word embeddings are back."""
+    installed = _installed(model)
+    for _, reader, embedding in installed:
+        embedding.bake()
+        reader.set_input_embeddings(embedding.table)
     try:
         yield
     finally:
-        model.language_model.set_input_embeddings(current)
+        for _, reader, embedding in installed:
+            reader.set_input_embeddings(embedding)
 
 
 @contextmanager
 def slot_colours(model: Any, row_rgb: torch.Tensor | None) -> Any:
-    """Within: slot words in input row i stand for the colours ``row_rgb[i]``."""
-    embedding = model.language_model.get_input_embeddings()
-    if not isinstance(embedding, ColourWordEmbedding):
-        yield
-        return
-    embedding.row_rgb = row_rgb
+    """Within: slot words in input row i stand for the colours ``row_rgb[i]`` (the Q-Former's
+    question rows are the language model's)."""
+    installed = _installed(model)
+    for _, _, embedding in installed:
+        embedding.row_rgb = row_rgb
     try:
         yield
     finally:
-        embedding.row_rgb = None
+        for _, _, embedding in installed:
+            embedding.row_rgb = None
 
 
 def save_state(model: Any, folder: str | Path) -> None:
     from safetensors.torch import save_file
 
-    embedding = model.language_model.get_input_embeddings()
-    if isinstance(embedding, ColourWordEmbedding):
-        state = {k: v.detach().contiguous() for k, v in embedding.net.state_dict().items()}
+    state = {
+        prefix + k: v.detach().contiguous()
+        for prefix, _, embedding in _installed(model)
+        for k, v in embedding.net.state_dict().items()
+    }
+    if state:
         save_file(state, str(Path(folder) / STATE_FILE))
 
 
 def load_state(model: Any, folder: str | Path) -> bool:
-    """Restore the colour network saved beside a checkpoint; False when there is none."""
+    """Restore the colour networks saved beside a checkpoint; False when there are none (or not
+    one for each reader of the question)."""
     from safetensors.torch import load_file
 
     path = Path(folder) / STATE_FILE
-    embedding = model.language_model.get_input_embeddings()
-    if not path.is_file() or not isinstance(embedding, ColourWordEmbedding):
+    installed = _installed(model)
+    if not path.is_file() or not installed:
         return False
-    embedding.net.load_state_dict(load_file(str(path)))
+    saved = load_file(str(path))
+    for prefix, _, embedding in installed:
+        part = {
+            k[len(prefix) :]: v
+            for k, v in saved.items()
+            if k.startswith(prefix) and (prefix or not k.startswith(QFORMER_PREFIX))
+        }
+        if not part:
+            return False
+        embedding.net.load_state_dict(part)
     return True

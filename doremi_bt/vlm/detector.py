@@ -21,7 +21,7 @@ import numpy as np
 
 from doremi_bt.errors import ConfigError, DetectorError
 from doremi_bt.plan import Constraint
-from doremi_bt.vlm.image_features import features_of_pixels, is_question_conditioned, qformer_inputs
+from doremi_bt.vlm.image_features import features_of_views, is_question_conditioned, qformer_inputs
 from doremi_bt.vlm.model import load_checkpoint
 from doremi_bt.vlm.pixels import VIEW_OFFSETS_PX, frames_to_pixel_values, shifted_views
 from doremi_bt.vlm.prompt import answer_token_ids, encode_questions, question_for
@@ -159,15 +159,6 @@ def default_views(folder: str | Path | None) -> int:
     return 1
 
 
-def mean_over_views(image_features: Any, views: int) -> Any:
-    """BLIP-2 image features of ``views * N`` view-major frames -> those of the N frames, averaged."""
-    if views == 1:
-        return image_features
-    pooled = image_features.pooler_output
-    mean = pooled.view(views, pooled.shape[0] // views, *pooled.shape[1:]).mean(0)
-    return type(image_features)(pooler_output=mean, vision_outputs=None, qformer_outputs=None)
-
-
 class Blip2Detector:
     """Scores each constraint Yes vs No with a local BLIP-2/InstructBLIP checkpoint."""
 
@@ -207,11 +198,6 @@ class Blip2Detector:
         self.yes_ids, self.no_ids = answer_token_ids(self.tokenizer)
         # A step asks the same questions every tick: encode each set once (0.5 ms a call on CPU).
         self._encoded: dict[tuple[str, ...], tuple[Any, Any]] = {}
-        if self.instruct and self.options.views != 1:
-            raise DetectorError(
-                f"views={self.options.views} averages image features, which InstructBLIP conditions on "
-                "the question; accepted for InstructBLIP: views=1"
-            )
 
     def pixel_values(self, images: Sequence[np.ndarray]) -> Any:
         for image in images:
@@ -268,15 +254,12 @@ class Blip2Detector:
         ids, mask = self._encode(tuple(questions))
         with torch.inference_mode():
             index = torch.zeros(len(questions), dtype=torch.long, device=device)
-            if self.instruct:  # the vision tower once, the Q-Former once per question
+            asked = None
+            if self.instruct:  # the vision tower once a view, the Q-Former once per question and view
                 assert self.qformer_tokenizer is not None
                 asked = qformer_inputs(self.qformer_tokenizer, questions)
                 asked = {name: tensor.to(device) for name, tensor in asked.items()}
-                features, index = features_of_pixels(self.model, pixels, index, asked)
-            else:
-                features = mean_over_views(
-                    self.model.get_image_features(pixel_values=pixels, return_dict=True), self.options.views
-                )
+            features, index = features_of_views(self.model, pixels, index, asked, self.options.views)
             log_odds = score_questions(self.model, features, index, ids, mask, self.yes_ids, self.no_ids)
         return [float(p) for p in torch.sigmoid(log_odds).cpu()]
 

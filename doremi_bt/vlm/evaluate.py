@@ -13,7 +13,6 @@ from typing import Any
 import numpy as np
 
 from doremi_bt.detector import PAPER_CONFUSION
-from doremi_bt.errors import ConfigError
 from doremi_bt.vlm.colours import UNSEEN_COLOURS
 from doremi_bt.vlm.dataset import HELDOUT_ON_PAIRS, SceneSet
 
@@ -142,23 +141,18 @@ def model_probabilities(
     qformer_tokenizer: Any = None,
 ) -> list[float]:
     """P(Yes) for every question of the set, a chunk of images at a time (the detector's scoring
-    path; ``views`` as the detector's option of that name, 1 for a question-conditioned model,
-    whose Q-Former reads the questions through ``qformer_tokenizer``, by default ``tokenizer``)."""
+    path; ``views`` as the detector's option of that name; a question-conditioned model's Q-Former
+    reads the questions through ``qformer_tokenizer``, by default ``tokenizer``)."""
     import torch
 
-    from doremi_bt.vlm.detector import mean_over_views, score_questions
-    from doremi_bt.vlm.image_features import features_of_pixels, is_question_conditioned, qformer_inputs
+    from doremi_bt.vlm.detector import score_questions
+    from doremi_bt.vlm.image_features import features_of_views, is_question_conditioned, qformer_inputs
     from doremi_bt.vlm.pixels import pixels_from_uint8, shifted_views
     from doremi_bt.vlm.prompt import answer_token_ids, encode_questions, question_for
 
     yes_no = answer_token_ids(tokenizer)
     config = model.config
     conditioned = is_question_conditioned(model)
-    if conditioned and views != 1:
-        raise ConfigError(
-            f"views={views} averages image features, which a question-conditioned (InstructBLIP) "
-            "model makes per question; accepted for it: views=1"
-        )
     by_scene: dict[int, list[int]] = {}
     for row, question in enumerate(scenes.questions):
         by_scene.setdefault(question.scene, []).append(row)
@@ -174,15 +168,9 @@ def model_probabilities(
             ids, mask = encode_questions(
                 tokenizer, texts, config.num_query_tokens, config.image_token_index, tokenizer.pad_token_id
             )
-            pixels = pixels_from_uint8(scenes.images[chosen], image_processor)
-            if conditioned:
-                asked = qformer_inputs(qformer_tokenizer or tokenizer, texts)
-                features, index = features_of_pixels(model, pixels, index, asked)
-            else:
-                pixels = shifted_views(pixels, views)
-                features = mean_over_views(
-                    model.get_image_features(pixel_values=pixels, return_dict=True), views
-                )
+            pixels = shifted_views(pixels_from_uint8(scenes.images[chosen], image_processor), views)
+            asked = qformer_inputs(qformer_tokenizer or tokenizer, texts) if conditioned else None
+            features, index = features_of_views(model, pixels, index, asked, views)
             log_odds = score_questions(model, features, index, torch.tensor(ids), torch.tensor(mask), *yes_no)
             out[rows] = torch.sigmoid(log_odds).numpy()
     return out.tolist()

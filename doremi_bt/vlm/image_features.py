@@ -74,3 +74,33 @@ def features_of_pixels(
         return model.get_image_features(pixel_values=pixel_values, return_dict=True), image_index
     vision = model.vision_model(pixel_values=pixel_values).last_hidden_state
     return image_features(model, vision, image_index, questions)
+
+
+def mean_over_views(features: Any, views: int) -> Any:
+    """Features of ``views * N`` view-major rows -> those of the N rows, averaged."""
+    if views == 1:
+        return features
+    pooled = features.pooler_output
+    mean = pooled.view(views, pooled.shape[0] // views, *pooled.shape[1:]).mean(0)
+    return type(features)(pooler_output=mean, vision_outputs=None, qformer_outputs=None)
+
+
+def features_of_views(
+    model: Any, pixel_values: Any, image_index: Any, questions: dict[str, Any] | None = None, views: int = 1
+) -> tuple[Any, Any]:
+    """As :func:`features_of_pixels`, from ``views`` shifted copies of N frames (``pixel_values``
+    view-major, ``views * N``), the language model's tokens averaged over the copies: per image
+    for BLIP-2, per question row for InstructBLIP (each row asked of every copy of its image)."""
+    import torch
+
+    if views == 1:
+        return features_of_pixels(model, pixel_values, image_index, questions)
+    if questions is None:
+        features = model.get_image_features(pixel_values=pixel_values, return_dict=True)
+        return mean_over_views(features, views), image_index
+    count = pixel_values.shape[0] // views
+    index = torch.cat([image_index + view * count for view in range(views)])
+    repeated = {name: tensor.repeat(views, 1) for name, tensor in questions.items()}
+    features, _ = features_of_pixels(model, pixel_values, index, repeated)
+    rows = torch.arange(image_index.shape[0], device=image_index.device)
+    return mean_over_views(features, views), rows

@@ -152,11 +152,11 @@ def train(
             f"{spec.image_size_px} px; render the set at the model's size"
         )
     masked = has_block_masks(scenes)
-    if masked and (config.object_targets or config.sentence_query_head or config.question_conditioned):
+    if masked and (config.object_targets or config.sentence_query_head):
         raise ConfigError(
-            "--object-targets, --sentence-query-head and --question-conditioned are for sets without "
-            "block masks (the humanoid's); accepted with an arm set: none of them (it has its own "
-            "block targets and per-slot query tokens)"
+            "--object-targets and --sentence-query-head are for sets without block masks (the "
+            "humanoid's); accepted with an arm set: neither (it has its own block targets and "
+            "per-slot query tokens)"
         )
     # Words of the questions the arm vocabulary lacks; an arm set has none (the same ids as ever).
     # "orange" is a colour word and a food: it stays one token, the colour's.
