@@ -113,7 +113,7 @@ def test_the_humanoid_options_are_refused_where_they_cannot_apply(humanoid_set: 
     from doremi_bt.vlm.train_config import TrainConfig, tiny_config
 
     arm_set = generate_scenes(DatasetConfig(scenes=2, image_size_px=32, seed=0)).save(tmp_path / "arm.npz")
-    for option in ("object_targets", "sentence_query_head", "question_conditioned"):
+    for option in ("object_targets", "sentence_query_head"):
         config = tiny_config(TrainConfig(str(arm_set), str(tmp_path / "m"), **{option: True}))
         with pytest.raises(ConfigError, match="sets without block masks"):
             train(config, echo=None)

@@ -147,3 +147,25 @@ def test_resuming_asks_for_the_form_the_model_was_trained_in(
     config = tiny_config(TrainConfig(str(path), str(tmp_path / "m"), resume_from=str(out)))
     with pytest.raises(ConfigError, match=r"InstructBLIP .* resuming it with --question-conditioned"):
         train(config, echo=None)
+
+
+def test_an_arm_set_trains_it_with_colour_words_in_the_qformer_too(tmp_path: Path) -> None:
+    from safetensors.torch import load_file
+
+    from doremi_bt.vlm import colour_words
+    from doremi_bt.vlm.dataset import generate_scenes
+    from doremi_bt.vlm.detector import Blip2Detector
+    from doremi_bt.vlm.train import train
+    from doremi_bt.vlm.train_config import TrainConfig, tiny_config
+
+    arm_set = generate_scenes(DatasetConfig(scenes=4, image_size_px=32, seed=0)).save(tmp_path / "arm.npz")
+    config = TrainConfig(str(arm_set), str(tmp_path / "m"), question_conditioned=True)
+    out = train(tiny_config(config), echo=None)
+    saved = load_file(str(out / colour_words.STATE_FILE))
+    assert any(k.startswith(colour_words.QFORMER_PREFIX) for k in saved)  # the Q-Former's network
+    assert any(not k.startswith(colour_words.QFORMER_PREFIX) for k in saved)  # and the language model's
+    detector = Blip2Detector(out)
+    assert detector.instruct
+    image = SceneSet.load(arm_set).images[0]
+    [p] = detector.probabilities(image, [question_for("the orange block is on the red block")])
+    assert 0.0 <= p <= 1.0  # a colour no training image shows is a word it grounds

@@ -22,12 +22,12 @@ class TrainConfig:
     seed: int = 0
     vision_steps: int = 9000
     language_steps: int = 5000
-    joint_steps: int = 1000
+    joint_steps: int = 3000
     batch_images: int = 48
     batch_questions: int = 128
     vision_lr: float = 1e-3
     language_lr: float = 1e-3
-    joint_lr: float = 1e-4
+    joint_lr: float = 3e-4  # 3,000 steps at 3e-4 added 1.9 points held out, 1,000 at 1e-4 0.2 (docs/vlm.md)
     threads: int = 2  # the machine's two cores
     log_every: int = 100
     checkpoint_every: int = 1000
