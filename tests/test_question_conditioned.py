@@ -150,7 +150,7 @@ def test_resuming_asks_for_the_form_the_model_was_trained_in(
 
 
 def test_an_arm_set_trains_it_with_colour_words_in_the_qformer_too(tmp_path: Path) -> None:
-    from safetensors.torch import load_file
+    from safetensors.torch import load_file, save_file
 
     from doremi_bt.vlm import colour_words
     from doremi_bt.vlm.dataset import generate_scenes
@@ -169,3 +169,8 @@ def test_an_arm_set_trains_it_with_colour_words_in_the_qformer_too(tmp_path: Pat
     image = SceneSet.load(arm_set).images[0]
     [p] = detector.probabilities(image, [question_for("the orange block is on the red block")])
     assert 0.0 <= p <= 1.0  # a colour no training image shows is a word it grounds
+    language_only = {k: v for k, v in saved.items() if not k.startswith(colour_words.QFORMER_PREFIX)}
+    save_file(language_only, str(out / colour_words.STATE_FILE))
+    resumed = TrainConfig(str(arm_set), str(tmp_path / "r"), question_conditioned=True, resume_from=str(out))
+    with pytest.raises(ConfigError, match="no colour network for the Q-Former"):
+        train(tiny_config(resumed), echo=None)

@@ -20,6 +20,7 @@ from typing import Any, cast
 import numpy as np
 import torch
 
+from doremi_bt.errors import ConfigError
 from doremi_bt.vlm.colours import NAMED_COLOURS, colour_rgb
 from doremi_bt.vlm.dataset import COLORS
 from doremi_bt.vlm.image_features import is_question_conditioned
@@ -187,8 +188,8 @@ def save_state(model: Any, folder: str | Path) -> None:
 
 
 def load_state(model: Any, folder: str | Path) -> bool:
-    """Restore the colour networks saved beside a checkpoint; False when there are none (or not
-    one for each reader of the question)."""
+    """Restore the colour networks saved beside a checkpoint; False when there are none. Raises
+    ConfigError when the file lacks one of this model's (a Q-Former's beside a BLIP-2 run's)."""
     from safetensors.torch import load_file
 
     path = Path(folder) / STATE_FILE
@@ -203,6 +204,10 @@ def load_state(model: Any, folder: str | Path) -> bool:
             if k.startswith(prefix) and (prefix or not k.startswith(QFORMER_PREFIX))
         }
         if not part:
-            return False
+            reader = "Q-Former" if prefix else "language model"
+            raise ConfigError(
+                f"{str(path)!r} holds no colour network for the {reader}; accepted: the file a "
+                "train run of this model's form saved beside it"
+            )
         embedding.net.load_state_dict(part)
     return True
