@@ -93,14 +93,11 @@ def features_of_views(
     for BLIP-2, per question row for InstructBLIP (each row asked of every copy of its image)."""
     import torch
 
-    if views == 1:
-        return features_of_pixels(model, pixel_values, image_index, questions)
-    if questions is None:
-        features = model.get_image_features(pixel_values=pixel_values, return_dict=True)
-        return mean_over_views(features, views), image_index
-    count = pixel_values.shape[0] // views
-    index = torch.cat([image_index + view * count for view in range(views)])
-    repeated = {name: tensor.repeat(views, 1) for name, tensor in questions.items()}
-    features, _ = features_of_pixels(model, pixel_values, index, repeated)
-    rows = torch.arange(image_index.shape[0], device=image_index.device)
-    return mean_over_views(features, views), rows
+    if questions is not None and views > 1:  # each question row once per copy, view-major
+        count = pixel_values.shape[0] // views
+        image_index = torch.cat([image_index + view * count for view in range(views)])
+        questions = {name: tensor.repeat(views, 1) for name, tensor in questions.items()}
+    features, index = features_of_pixels(model, pixel_values, image_index, questions)
+    if questions is not None:  # per-row features: the first copy's rows index the averaged ones
+        index = index[: index.shape[0] // views]
+    return mean_over_views(features, views), index
