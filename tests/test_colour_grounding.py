@@ -14,6 +14,7 @@ from doremi_bt.vlm.colours import (
     MIN_DISTANCE_FROM_NAMED,
     NAMED_COLOURS,
     UNSEEN_COLOURS,
+    colour_rgb,
     far_from_named,
     random_training_colours,
 )
@@ -230,3 +231,39 @@ def test_vlm_picks_the_bundled_folder_whose_words_the_task_uses(tmp_path: object
         bundled.make_bundled_detector("finetuned=1", task=make_task("stack", {}))
     with pytest.raises(ConfigError, match="finetuned=0 or finetuned=1"):
         bundled._split_finetuned("finetuned=yes")
+
+
+def test_the_lower_pairs_of_a_tower_are_a_row_of_their_own_whatever_the_words() -> None:
+    from doremi_bt.vlm.dataset import SUPPORT_CLASSES, Question
+    from doremi_bt.vlm.evaluate import UNDER_ANOTHER_BLOCK, summarise
+
+    # one image, twice: green on the table, blue on green, yellow on blue (brown and red absent)
+    supports = np.array([SUPPORT_CLASSES.index(s) for s in ("absent", "absent", "table", "green", "blue")])
+    named_rgb = np.stack([colour_rgb(c) for c in COLORS])
+    renamed = {"blue": "orange", "green": "cyan", "yellow": "pink"}  # an "unseen" look of the same slots
+    unseen_rgb = np.stack([colour_rgb(renamed.get(c, c)) for c in COLORS])
+    asked = {  # question (in slot words) -> whether a block rests on its upper block
+        "the blue block is on the green block": True,
+        "The blue block is on the yellow block.": True,
+        "the yellow block is on the blue block": False,
+        "the green block is on the table": False,
+    }
+    questions = []
+    for scene, words in ((0, {}), (1, renamed)):
+        for text in asked:
+            worded = " ".join(words.get(w, w) for w in text.split(" "))
+            questions.append(Question(scene, worded, "blue block is on the green" in text, "on", False))
+    scenes = SceneSet(
+        np.zeros((2, 16, 16, 3), np.uint8),
+        np.full((2, 16, 16), -1, np.int8),
+        np.stack([supports, supports]),
+        questions,
+        DatasetConfig(scenes=2, image_size_px=16, split="heldout"),
+        np.array(["scene", "scene"]),
+        np.stack([named_rgb, unseen_rgb]).astype(np.float32),
+        np.zeros(2, bool),
+        np.array(["named", "unseen"]),
+    )
+    row = summarise(scenes, [1.0] * len(questions)).by_group[UNDER_ANOTHER_BLOCK]
+    assert row.total == 2 * sum(asked.values())
+    assert (row.tp, row.fp) == (2, 2)  # "blue on green" holds on both images, "blue on yellow" on neither

@@ -6,6 +6,7 @@ No when it holds, FP = said Yes when it does not, TN = said No when it does not.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -13,8 +14,11 @@ from typing import Any
 import numpy as np
 
 from doremi_bt.detector import PAPER_CONFUSION
-from doremi_bt.vlm.colours import UNSEEN_COLOURS
-from doremi_bt.vlm.dataset import HELDOUT_ON_PAIRS, SceneSet
+from doremi_bt.vlm.colours import NAMED_COLOURS, UNSEEN_COLOURS, colour_rgb
+from doremi_bt.vlm.dataset import COLORS, HELDOUT_ON_PAIRS, SUPPORT_CLASSES, SceneSet
+
+UNDER_ANOTHER_BLOCK = "on, a block on top (a tower's lower pairs)"
+_ON_A_BLOCK = re.compile(r"the (\w+) block is on the (\w+) block", re.IGNORECASE)
 
 
 @dataclass(frozen=True)
@@ -79,6 +83,24 @@ def _unseen_colour(text: str) -> bool:
     return any(colour in words for colour in UNSEEN_COLOURS)
 
 
+def _slot_named(scenes: SceneSet, scene: int, word: str) -> int | None:
+    """Which slot a question's colour word means on that image (an "unseen" image renames them)."""
+    assert scenes.palettes is not None and scenes.block_rgb is not None
+    if str(scenes.palettes[scene]) != "unseen":
+        return COLORS.index(word) if word in COLORS else None
+    if word not in NAMED_COLOURS:
+        return None
+    return int(np.linalg.norm(scenes.block_rgb[scene] - colour_rgb(word), axis=1).argmin())
+
+
+def _has_a_block_on_top(scenes: SceneSet, scene: int, text: str) -> bool:
+    """Whether the question is "X on Y" with some block resting on X: the pair is a lower pair of a
+    tower, partly hidden by the block above (what the loop asks while a place lands on the tower)."""
+    match = _ON_A_BLOCK.fullmatch(text.strip().rstrip("."))
+    slot = _slot_named(scenes, scene, match.group(1).lower()) if match else None
+    return slot is not None and bool((scenes.supports[scene] == SUPPORT_CLASSES.index(COLORS[slot])).any())
+
+
 def summarise(scenes: SceneSet, probabilities: Sequence[float], threshold: float = 0.5) -> Evaluation:
     labels = [q.label for q in scenes.questions]
     predicted = [p >= threshold for p in probabilities]
@@ -105,6 +127,8 @@ def summarise(scenes: SceneSet, probabilities: Sequence[float], threshold: float
             groups.setdefault("held-out colour pairs", []).append(i)
         if _unseen_colour(question.text):
             groups.setdefault("unseen colours", []).append(i)
+        if _has_a_block_on_top(scenes, question.scene, question.text):
+            groups.setdefault(UNDER_ANOTHER_BLOCK, []).append(i)
     by_group = {
         name: Confusion.from_predictions([labels[i] for i in rows], [predicted[i] for i in rows])
         for name, rows in sorted(groups.items())
