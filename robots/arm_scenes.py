@@ -51,7 +51,6 @@ EPISODE_DROP_PROBS = (0.0, 0.1, 0.2, 0.3)
 EPISODE_PLACE_NOISE_CM = (0.0, 1.0, 2.0, 3.0)
 EPISODE_KEEP_PROB = 0.35  # share of an episode's detector queries kept: frames from more episodes
 CONFUSED_ORACLE = "oracle:tpr=0.9,fpr=0.1"
-COLUMN_HEIGHTS = (1, 1, 2, 2, 3, 3, 4, 4)  # drawn per column of a random layout (capped by the blocks left)
 
 
 def pair_in_split(split: str, top: str, bottom: str) -> bool:
@@ -193,8 +192,7 @@ class RandomScenes:
         order = list(present)
         columns: list[list[str]] = []
         while order:
-            # up to the 4-block towers the stack task builds (their upper pairs stood in no layout)
-            height = int(min(len(order), rng.choice(COLUMN_HEIGHTS)))
+            height = int(min(len(order), rng.choice([1, 1, 2, 2, 3])))
             column = order[:height]
             # the train split never stacks a held-out pair (and the held-out split favours them)
             if self.config.split == "train":
@@ -267,14 +265,17 @@ class RandomScenes:
         raise ConfigError(f"could not lay out {count} spots without overlap")
 
     def _pose_arm(self, present: list[str], top_z: dict[str, float], rng: np.random.Generator) -> None:
-        """Hold a block (sometimes right above a column's top, as in a place) or park the tool clear."""
+        """Hold a block (sometimes right above another: hovering) or park the tool clear of all."""
         world = self.world
         holding = rng.random() < 0.45
         # a held block is the top of its column (as after a pick)
-        tops = _column_tops(world, present, top_z)
+        tops = [
+            c
+            for c in present
+            if not any(top_z.get(o, -1) > top_z.get(c, -1) and _same_column(world, c, o) for o in present)
+        ]
         held = str(tops[int(rng.integers(len(tops)))]) if holding and tops else None
         others = [c for c in present if c != held]
-        other_tops = _column_tops(world, others, top_z)
         branch = rng.random()
         if held is not None and branch < 0.35:  # just picked: lifted a little off where it rested
             xy = world.object_position(f"{held} block")[:2] + rng.uniform(-0.004, 0.004, size=2)
@@ -286,9 +287,8 @@ class RandomScenes:
             # as during a pick's descent, or right after a place released the block (cup just above it)
             gap = float(rng.choice([rng.uniform(0.002, 0.01), rng.uniform(0.01, 0.08)]))
             tip_z = world.top_z(f"{target_block} block") + gap
-        elif held is not None and other_tops and branch < 0.7:
-            # a place's approach: over the top of a column, the whole column below in view
-            below = other_tops[int(rng.integers(len(other_tops)))]
+        elif held is not None and others and branch < 0.65:
+            below = others[int(rng.integers(len(others)))]
             xy = world.object_position(f"{below} block")[:2] + rng.uniform(-0.01, 0.01, size=2)
             clearance = float(rng.choice([rng.uniform(0.006, 0.015), rng.uniform(0.015, 0.12)]))
             tip_z = world.top_z(f"{below} block") + clearance + 2 * BLOCK_HALF_M
@@ -444,15 +444,6 @@ def _pick(pool: list[Question], count: int, rng: np.random.Generator, prefer_har
     if len(chosen) < count:
         chosen += order_hard[n_hard : n_hard + count - len(chosen)]
     return chosen
-
-
-def _column_tops(world: Any, blocks: Sequence[str], top_z: dict[str, float]) -> list[str]:
-    """The blocks with none of ``blocks`` above them in their column."""
-    return [
-        c
-        for c in blocks
-        if not any(top_z.get(o, -1) > top_z.get(c, -1) and _same_column(world, c, o) for o in blocks)
-    ]
 
 
 def _same_column(world: Any, a: str, b: str) -> bool:
