@@ -95,7 +95,8 @@ def _slot_named(scenes: SceneSet, scene: int, word: str) -> int | None:
 
 def _has_a_block_on_top(scenes: SceneSet, scene: int, text: str) -> bool:
     """Whether the question is "X on Y" with some block resting on X: the pair is a lower pair of a
-    tower, partly hidden by the block above (what the loop asks while a place lands on the tower)."""
+    tower, partly hidden by the block above (what the loop asks while a place lands on the tower).
+    Read from the image's supports, which in a train set do not name held-out pairs."""
     match = _ON_A_BLOCK.fullmatch(text.strip().rstrip("."))
     slot = _slot_named(scenes, scene, match.group(1).lower()) if match else None
     return slot is not None and bool((scenes.supports[scene] == SUPPORT_CLASSES.index(COLORS[slot])).any())
