@@ -93,12 +93,17 @@ def _slot_named(scenes: SceneSet, scene: int, word: str) -> int | None:
     return int(np.linalg.norm(scenes.block_rgb[scene] - colour_rgb(word), axis=1).argmin())
 
 
-def _has_a_block_on_top(scenes: SceneSet, scene: int, text: str) -> bool:
+def upper_block_slot(scenes: SceneSet, scene: int, text: str) -> int | None:
+    """For a question "X on Y" (Y a block) about that image, X's slot in ``COLORS``; else None."""
+    match = _ON_A_BLOCK.fullmatch(text.strip().rstrip("."))
+    return _slot_named(scenes, scene, match.group(1).lower()) if match else None
+
+
+def has_a_block_on_top(scenes: SceneSet, scene: int, text: str) -> bool:
     """Whether the question is "X on Y" with some block resting on X: the pair is a lower pair of a
     tower, partly hidden by the block above (what the loop asks while a place lands on the tower).
     Read from the image's supports, which in a train set do not name held-out pairs."""
-    match = _ON_A_BLOCK.fullmatch(text.strip().rstrip("."))
-    slot = _slot_named(scenes, scene, match.group(1).lower()) if match else None
+    slot = upper_block_slot(scenes, scene, text)
     return slot is not None and bool((scenes.supports[scene] == SUPPORT_CLASSES.index(COLORS[slot])).any())
 
 
@@ -128,7 +133,7 @@ def summarise(scenes: SceneSet, probabilities: Sequence[float], threshold: float
             groups.setdefault("held-out colour pairs", []).append(i)
         if _unseen_colour(question.text):
             groups.setdefault("unseen colours", []).append(i)
-        if _has_a_block_on_top(scenes, question.scene, question.text):
+        if has_a_block_on_top(scenes, question.scene, question.text):
             groups.setdefault(UNDER_ANOTHER_BLOCK, []).append(i)
     by_group = {
         name: Confusion.from_predictions([labels[i] for i in rows], [predicted[i] for i in rows])
