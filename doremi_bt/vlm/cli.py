@@ -96,6 +96,12 @@ def add_commands(subparsers: Any) -> None:
         help="Q-Former query tokens, 1..64 (default: the model's 8)",
     )
     train.add_argument(
+        "--patch-px",
+        type=int,
+        default=None,
+        help="ViT patch size in pixels, dividing the set's image size (default: an 8 x 8 grid, 16 at 128 px)",
+    )
+    train.add_argument(
         "--question-conditioned",
         action="store_true",
         help="the Q-Former reads the question too (InstructBLIP's form; arm sets: its colour words too)",
@@ -194,6 +200,7 @@ def _train(args: argparse.Namespace) -> int:
         object_targets=args.object_targets,
         sentence_query_head=args.sentence_query_head,
         query_tokens=args.query_tokens,
+        patch_px=args.patch_px,
         question_conditioned=args.question_conditioned,
     )
     train(config)

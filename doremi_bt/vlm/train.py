@@ -77,7 +77,14 @@ def _load_weights(model: Any, folder: str, prefix: str) -> None:
     weights = load_file(str(path))
     part = {k[len(prefix) :]: v for k, v in weights.items() if k.startswith(prefix)}
     target = model.vision_model if prefix else model
-    result = target.load_state_dict(part, strict=False)
+    try:
+        result = target.load_state_dict(part, strict=False)
+    except RuntimeError as error:  # a tensor of another shape: other sizes (patch, query tokens)
+        detail = str(error).strip().splitlines()[-1].strip()
+        raise ConfigError(
+            f"{folder!r} does not fit this model ({detail}); accepted: a folder trained with the same "
+            "--patch-px and --query-tokens"
+        ) from None
     missing = [k for k in result.missing_keys if not k.endswith("lm_head.weight")]  # tied to the embeddings
     if missing or result.unexpected_keys:
         raise ConfigError(
@@ -146,6 +153,8 @@ def train(
     spec = spec or SmallBlip2Spec.for_image_size(scenes.config.image_size_px)
     if config.query_tokens is not None:
         spec = replace(spec, num_query_tokens=config.query_tokens)
+    if config.patch_px is not None:
+        spec = replace(spec, patch_size_px=config.patch_px)  # its check: the patch divides the image
     if spec.image_size_px != scenes.images.shape[1]:
         raise ConfigError(
             f"the scene set's images are {scenes.images.shape[1]} px but the model takes "

@@ -42,6 +42,9 @@ class TrainConfig:
     # Q-Former query tokens (the image tokens the language model reads); None: the model
     # spec's (8). More tokens keep more of the tower's view for the answers (docs/vlm.md).
     query_tokens: int | None = None
+    # ViT patch size; None: an 8 x 8 grid over the set's images (16 px at 128). Finer patches see
+    # more of a tower's lower blocks and cost more vision tokens (docs/vlm.md).
+    patch_px: int | None = None
     # Sets without block masks: the Q-Former reads the question too (InstructBLIP's form,
     # ``doremi_bt.vlm.image_features``), so its tokens keep what the asked sentence needs.
     question_conditioned: bool = False
@@ -60,6 +63,10 @@ class TrainConfig:
             not isinstance(self.query_tokens, int) or not 1 <= self.query_tokens <= 64
         ):
             raise ConfigError(f"query_tokens={self.query_tokens!r}; accepted: an integer 1..64")
+        if self.patch_px is not None and (not isinstance(self.patch_px, int) or not 2 <= self.patch_px <= 64):
+            raise ConfigError(
+                f"patch_px={self.patch_px!r}; accepted: an integer 2..64 dividing the set's image size"
+            )
         for name in ("batch_images", "batch_questions", "threads", "log_every", "checkpoint_every"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name}={getattr(self, name)!r}; accepted: an integer >= 1")
