@@ -19,7 +19,7 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 from doremi_bt.errors import ConfigError, DetectorError
 from doremi_bt.vlm.dataset import SceneSet
 from doremi_bt.vlm.detector import BUNDLED_WEIGHTS, DetectorOptions, check_model_folder, default_views
-from doremi_bt.vlm.evaluate import has_a_block_on_top, model_probabilities, upper_block_slot
+from doremi_bt.vlm.evaluate import has_block_on, model_probabilities, upper_block_slot
 
 PIXEL_BINS = (0, 20, 30, 40, 60)  # lower edges of the bins of X's visible pixels
 
@@ -33,7 +33,7 @@ def recall_rows(scenes: SceneSet, probabilities: np.ndarray, threshold: float) -
             continue
         visible = int((scenes.masks[question.scene] == slot).sum())
         edge = max(e for e in PIXEL_BINS if e <= visible)
-        covered = has_a_block_on_top(scenes, question.scene, question.text)
+        covered = has_block_on(scenes, question.scene, slot)
         counts.setdefault((covered, edge), []).append(bool(probabilities[row] >= threshold))
     lines = ["| pair | X's visible pixels | stacked pairs | read as stacked |", "|---|---|---|---|"]
     for (covered, edge), read in sorted(counts.items()):

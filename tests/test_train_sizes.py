@@ -16,28 +16,15 @@ from doremi_bt.errors import ConfigError  # noqa: E402
 from doremi_bt.plan import Constraint  # noqa: E402
 from doremi_bt.vlm.dataset import DatasetConfig, generate_scenes  # noqa: E402
 from doremi_bt.vlm.detector import Blip2Detector  # noqa: E402
-from doremi_bt.vlm.model import SmallBlip2Spec  # noqa: E402
 from doremi_bt.vlm.train import train  # noqa: E402
 from doremi_bt.vlm.train_config import TrainConfig, tiny_config  # noqa: E402
-
-SMALL = SmallBlip2Spec(
-    image_size_px=32,
-    patch_size_px=16,
-    vision_hidden=32,
-    vision_layers=1,
-    qformer_hidden=32,
-    qformer_layers=1,
-    num_query_tokens=4,
-    text_hidden=32,
-    text_layers=1,
-    heads=2,
-)
+from tests.test_vlm_detector import TINY  # noqa: E402
 
 
 def test_patch_px_sets_the_grid_and_a_resume_of_another_size_is_refused(tmp_path: Path) -> None:
     scenes = generate_scenes(DatasetConfig(scenes=6, image_size_px=32, seed=2)).save(tmp_path / "s.npz")
     config = tiny_config(TrainConfig(train_set=str(scenes), out_dir=str(tmp_path / "fine"), patch_px=8))
-    folder = train(config, spec=SMALL, echo=None)
+    folder = train(config, spec=TINY, echo=None)
     detector = Blip2Detector(folder)
     assert detector.model.config.vision_config.patch_size == 8  # a 4 x 4 grid over 32 px
     frame = generate_scenes(DatasetConfig(scenes=1, image_size_px=32, seed=9)).images[0]
@@ -46,11 +33,11 @@ def test_patch_px_sets_the_grid_and_a_resume_of_another_size_is_refused(tmp_path
         TrainConfig(train_set=str(scenes), out_dir=str(tmp_path / "coarse"), resume_from=str(folder))
     )
     with pytest.raises(ConfigError, match=r"does not fit this model .*--patch-px"):
-        train(coarse, spec=SMALL, echo=None)
+        train(coarse, spec=TINY, echo=None)
     with pytest.raises(ConfigError, match="multiple of patch_size_px=12"):
         train(
             tiny_config(TrainConfig(train_set=str(scenes), out_dir=str(tmp_path / "x"), patch_px=12)),
-            SMALL,
+            TINY,
             None,
         )
 

@@ -6,7 +6,6 @@ No when it holds, FP = said Yes when it does not, TN = said No when it does not.
 
 from __future__ import annotations
 
-import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -14,11 +13,11 @@ from typing import Any
 import numpy as np
 
 from doremi_bt.detector import PAPER_CONFUSION
+from doremi_bt.facts import parse_fact
 from doremi_bt.vlm.colours import NAMED_COLOURS, UNSEEN_COLOURS, colour_rgb
 from doremi_bt.vlm.dataset import COLORS, HELDOUT_ON_PAIRS, SUPPORT_CLASSES, SceneSet
 
 UNDER_ANOTHER_BLOCK = "on, a block on top (a tower's lower pairs)"
-_ON_A_BLOCK = re.compile(r"the (\w+) block is on the (\w+) block", re.IGNORECASE)
 
 
 @dataclass(frozen=True)
@@ -95,16 +94,17 @@ def _slot_named(scenes: SceneSet, scene: int, word: str) -> int | None:
 
 def upper_block_slot(scenes: SceneSet, scene: int, text: str) -> int | None:
     """For a question "X on Y" (Y a block) about that image, X's slot in ``COLORS``; else None."""
-    match = _ON_A_BLOCK.fullmatch(text.strip().rstrip("."))
-    return _slot_named(scenes, scene, match.group(1).lower()) if match else None
+    fact = parse_fact(text)
+    if fact is None or fact.negated or fact.predicate != "on" or not fact.args[1].endswith(" block"):
+        return None
+    return _slot_named(scenes, scene, fact.args[0].removesuffix(" block"))
 
 
-def has_a_block_on_top(scenes: SceneSet, scene: int, text: str) -> bool:
-    """Whether the question is "X on Y" with some block resting on X: the pair is a lower pair of a
-    tower, partly hidden by the block above (what the loop asks while a place lands on the tower).
-    Read from the image's supports, which in a train set do not name held-out pairs."""
-    slot = upper_block_slot(scenes, scene, text)
-    return slot is not None and bool((scenes.supports[scene] == SUPPORT_CLASSES.index(COLORS[slot])).any())
+def has_block_on(scenes: SceneSet, scene: int, slot: int) -> bool:
+    """Whether a block rests on that slot's block: "slot on Y" is then a lower pair of a tower,
+    partly hidden by the block above (what the loop asks while a place lands on the tower). Read
+    from the image's supports, which in a train set do not name held-out pairs."""
+    return bool((scenes.supports[scene] == SUPPORT_CLASSES.index(COLORS[slot])).any())
 
 
 def summarise(scenes: SceneSet, probabilities: Sequence[float], threshold: float = 0.5) -> Evaluation:
@@ -133,7 +133,8 @@ def summarise(scenes: SceneSet, probabilities: Sequence[float], threshold: float
             groups.setdefault("held-out colour pairs", []).append(i)
         if _unseen_colour(question.text):
             groups.setdefault("unseen colours", []).append(i)
-        if has_a_block_on_top(scenes, question.scene, question.text):
+        upper = upper_block_slot(scenes, question.scene, question.text)
+        if upper is not None and has_block_on(scenes, question.scene, upper):
             groups.setdefault(UNDER_ANOTHER_BLOCK, []).append(i)
     by_group = {
         name: Confusion.from_predictions([labels[i] for i in rows], [predicted[i] for i in rows])
