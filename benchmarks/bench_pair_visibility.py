@@ -63,6 +63,13 @@ def main() -> int:
         DetectorOptions(views=views, threshold=args.threshold, threads=args.threads)
         torch.set_num_threads(args.threads)
         scenes = SceneSet.load_many(args.scenes)
+        if not any(
+            q.label and upper_block_slot(scenes, q.scene, q.text) is not None for q in scenes.questions
+        ):
+            raise ConfigError(
+                f"{args.scenes!r} asks of no stacked block pair ('X on Y', both blocks); accepted: an arm "
+                "scene set (doremi-bt detector dataset)"
+            )
         model, tokenizer, processor, qformer_tokenizer = load_checkpoint(check_model_folder(args.model))
     except (ConfigError, DetectorError) as error:
         print(f"bench_pair_visibility: error: {error}", file=sys.stderr)
