@@ -1,5 +1,6 @@
 """`detector train --patch-px`: the ViT's patch size is the user's to pick, the per-patch targets
-follow its grid, and a folder of another patch size is refused on resume, not half loaded."""
+follow its grid, and a folder of another patch size resumes with its tower resized (the patch
+kernel embeds a patch as the old kernel embeds it resized; the position grid interpolated)."""
 
 from __future__ import annotations
 
@@ -16,12 +17,13 @@ from doremi_bt.errors import ConfigError  # noqa: E402
 from doremi_bt.plan import Constraint  # noqa: E402
 from doremi_bt.vlm.dataset import DatasetConfig, generate_scenes  # noqa: E402
 from doremi_bt.vlm.detector import Blip2Detector  # noqa: E402
+from doremi_bt.vlm.patch_resize import resize_patch_kernel, resize_positions  # noqa: E402
 from doremi_bt.vlm.train import train  # noqa: E402
 from doremi_bt.vlm.train_config import TrainConfig, tiny_config  # noqa: E402
 from tests.test_vlm_detector import TINY  # noqa: E402
 
 
-def test_patch_px_sets_the_grid_and_a_resume_of_another_size_is_refused(tmp_path: Path) -> None:
+def test_patch_px_sets_the_grid_and_a_resume_of_another_size_resizes_the_tower(tmp_path: Path) -> None:
     scenes = generate_scenes(DatasetConfig(scenes=6, image_size_px=32, seed=2)).save(tmp_path / "s.npz")
     config = tiny_config(TrainConfig(train_set=str(scenes), out_dir=str(tmp_path / "fine"), patch_px=8))
     folder = train(config, spec=TINY, echo=None)
@@ -32,8 +34,23 @@ def test_patch_px_sets_the_grid_and_a_resume_of_another_size_is_refused(tmp_path
     coarse = tiny_config(
         TrainConfig(train_set=str(scenes), out_dir=str(tmp_path / "coarse"), resume_from=str(folder))
     )
-    with pytest.raises(ConfigError, match=r"does not fit this model .*--patch-px"):
-        train(coarse, spec=TINY, echo=None)
+    lines: list[str] = []
+    back = Blip2Detector(train(coarse, spec=TINY, echo=lines.append))
+    assert any("resized to 16 px" in line for line in lines)
+    assert back.model.config.vision_config.patch_size == 16
+    assert back.model.vision_model.embeddings.position_embedding.shape == (1, 1 + 2 * 2, TINY.vision_hidden)
+    assert len(back.detect(frame, (Constraint("the red block is on the table"),))) == 1
+    fewer_tokens = tiny_config(
+        TrainConfig(
+            train_set=str(scenes),
+            out_dir=str(tmp_path / "q"),
+            resume_from=str(folder),
+            patch_px=8,
+            query_tokens=2,
+        )
+    )
+    with pytest.raises(ConfigError, match=r"does not fit this model .*--query-tokens"):
+        train(fewer_tokens, spec=TINY, echo=None)
     with pytest.raises(ConfigError, match="multiple of patch_size_px=12"):
         train(
             tiny_config(TrainConfig(train_set=str(scenes), out_dir=str(tmp_path / "x"), patch_px=12)),
@@ -46,3 +63,29 @@ def test_bad_patch_px_names_what_is_accepted() -> None:
     for bad in (0, 1, 65):
         with pytest.raises(ConfigError, match=r"patch_px=.*accepted: an integer 2\.\.64"):
             TrainConfig(train_set="a.npz", out_dir="m", patch_px=bad)
+
+
+@pytest.mark.parametrize(("old_px", "new_px"), [(16, 8), (8, 16), (16, 12)])
+def test_a_resized_kernel_embeds_a_patch_as_the_old_one_embeds_it_resized(old_px: int, new_px: int) -> None:
+    import torch.nn.functional as F
+
+    generator = torch.Generator().manual_seed(old_px * 100 + new_px)
+    kernel = torch.randn(5, 3, old_px, old_px, generator=generator)
+    patch = torch.rand(2, 3, new_px, new_px, generator=generator)
+    resized = F.interpolate(
+        patch, size=(old_px, old_px), mode="bilinear", align_corners=False, antialias=True
+    )
+    old_tokens = F.conv2d(resized, kernel, stride=old_px).flatten()
+    new_tokens = F.conv2d(patch, resize_patch_kernel(kernel, new_px), stride=new_px).flatten()
+    torch.testing.assert_close(new_tokens, old_tokens, rtol=1e-4, atol=1e-4)
+
+
+def test_resized_positions_keep_the_class_token_and_a_smooth_grid() -> None:
+    grid = torch.arange(4.0).reshape(1, 2, 2, 1).permute(0, 3, 1, 2)  # a ramp left to right, top to bottom
+    flat = grid.permute(0, 2, 3, 1).reshape(1, 4, 1)
+    positions = torch.cat([torch.full((1, 1, 1), -7.0), flat], dim=1)
+    resized = resize_positions(positions, 4)
+    assert resized.shape == (1, 17, 1)
+    assert resized[0, 0, 0] == -7.0
+    square = resized[0, 1:, 0].reshape(4, 4)
+    assert bool((square[:, 1:] >= square[:, :-1]).all()) and bool((square[1:] >= square[:-1]).all())

@@ -99,7 +99,8 @@ def add_commands(subparsers: Any) -> None:
         "--patch-px",
         type=int,
         default=None,
-        help="ViT patch size in pixels, dividing the set's image size (default: an 8 x 8 grid, 16 at 128 px)",
+        help="ViT patch size in pixels, dividing the set's image size (default: an 8 x 8 grid, 16 at "
+        "128 px); a --resume-from/--vision-from folder of another patch size has its tower resized to it",
     )
     train.add_argument(
         "--question-conditioned",

@@ -262,8 +262,9 @@ def train_language(
 
     for parameter in model.vision_model.parameters():
         parameter.requires_grad_(False)
-    cache = cached_vision_features(model, processor, scenes.images)
-    log(f"cached vision features {tuple(cache.shape)}")
+    if config.language_steps:  # a resumed run with none skips the set's vision pass
+        cache = cached_vision_features(model, processor, scenes.images)
+        log(f"cached vision features {tuple(cache.shape)}")
     query_head = query_support_head(model, scenes, config.seed, block_slots, sentences)
     question_steps = _QuestionSteps.start(
         model, bank, yes_no, query_head, config.language_lr, config.language_steps

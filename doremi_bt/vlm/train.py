@@ -45,6 +45,7 @@ from doremi_bt.vlm.model import (
     save_small_blip2,
     vocabulary,
 )
+from doremi_bt.vlm.patch_resize import fit_patch_size
 from doremi_bt.vlm.prompt import answer_token_ids
 from doremi_bt.vlm.question_stages import QuestionBank, train_joint, train_language
 from doremi_bt.vlm.sentence_stage import train_vision_on_sentences
@@ -67,8 +68,9 @@ class _Log:
             self.echo(line)
 
 
-def _load_weights(model: Any, folder: str, prefix: str) -> None:
-    """Load the weights under ``prefix`` ("" for all) from a model folder written by train."""
+def _load_weights(model: Any, folder: str, prefix: str) -> bool:
+    """Load the weights under ``prefix`` ("" for all) from a model folder written by train; a
+    tower of another patch size is resized to this one (returns whether it was)."""
     from safetensors.torch import load_file
 
     path = Path(folder) / "model.safetensors"
@@ -77,13 +79,14 @@ def _load_weights(model: Any, folder: str, prefix: str) -> None:
     weights = load_file(str(path))
     part = {k[len(prefix) :]: v for k, v in weights.items() if k.startswith(prefix)}
     target = model.vision_model if prefix else model
+    resized = fit_patch_size(part, target.state_dict(), "" if prefix else "vision_model.")
     try:
         result = target.load_state_dict(part, strict=False)
-    except RuntimeError as error:  # a tensor of another shape: other sizes (patch, query tokens)
+    except RuntimeError as error:  # a tensor of another shape: another query-token count
         detail = str(error).strip().splitlines()[-1].strip()
         raise ConfigError(
             f"{folder!r} does not fit this model ({detail}); accepted: a folder trained with the same "
-            "--patch-px and --query-tokens"
+            "--query-tokens (the patch size may differ: the tower is resized)"
         ) from None
     missing = [k for k in result.missing_keys if not k.endswith("lm_head.weight")]  # tied to the embeddings
     if missing or result.unexpected_keys:
@@ -93,6 +96,11 @@ def _load_weights(model: Any, folder: str, prefix: str) -> None:
         )
     if not prefix:
         model.tie_weights()
+    return resized
+
+
+def _resized_note(resized: bool, spec: SmallBlip2Spec) -> str:
+    return f"; its patch kernel and positions resized to {spec.patch_size_px} px" if resized else ""
 
 
 def _check_same_vocabulary(tokenizer: Any, folder: str) -> None:
@@ -210,16 +218,16 @@ def train(
         _check_same_form(config.resume_from, config.question_conditioned)
         _check_same_vocabulary(tokenizer, config.resume_from)
         with colour_words.plain_embeddings(model):
-            _load_weights(model, config.resume_from, "")
+            resized = _load_weights(model, config.resume_from, "")
         if not colour_words.load_state(model, config.resume_from) and masked:
             raise ConfigError(
                 f"{config.resume_from!r} has no {colour_words.STATE_FILE}; "
                 "accepted: a model folder from train"
             )
-        log(f"all weights from {config.resume_from} (stage 1 skipped)")
+        log(f"all weights from {config.resume_from} (stage 1 skipped){_resized_note(resized, spec)}")
     elif config.vision_from:
-        _load_weights(model, config.vision_from, "vision_model.")
-        log(f"vision tower from {config.vision_from} (stage 1 skipped)")
+        resized = _load_weights(model, config.vision_from, "vision_model.")
+        log(f"vision tower from {config.vision_from} (stage 1 skipped){_resized_note(resized, spec)}")
     else:
         (train_vision if masked else train_vision_on_sentences)(model, processor, scenes, config, log)
         save()  # a tower to resume from (--vision-from)
