@@ -294,6 +294,8 @@ class Episode:
         not_before_s: float | None = None,
     ) -> int:
         assert self.tree is not None
+        if self.failure_reason is not None:  # refused once, refused for good: no fallback replan
+            raise ReplanRefused(self.failure_reason)  # gets round the reason (a tree's Replan node)
         given = tuple(feedback)
         if recovery and self.recoveries >= self.limits.max_replans:
             said = "; ".join(f.text for f in given)

@@ -3,11 +3,13 @@ place, no replan loops, success only on a settled goal, honest latencies and fal
 scheduled disturbances that say when they could not happen."""
 
 import pytest
+from py_trees.common import Status
 
 from doremi_bt.episode import EpisodeLimits
 from doremi_bt.no_progress import NoProgressGuard
-from doremi_bt.plan import Feedback
+from doremi_bt.plan import Feedback, Step
 from doremi_bt.rule_planner import RulePlanner
+from doremi_bt.skill import SkillLeaf
 from doremi_bt.symbolic import SymbolicOracle, SymbolicWorld, stacked_in_order
 from doremi_bt.testing import make_symbolic_episode
 from trees.symbolic_tasks import SymbolicStack
@@ -76,6 +78,58 @@ def test_a_step_that_succeeded_in_between_starts_the_count_anew():
         )
         == 0
     )
+
+
+class _Wave(SkillLeaf):
+    """Succeeds at once and changes nothing the detector can see."""
+
+    skill = "wave"
+    template = "Wave at the {person}"
+
+    def update(self):
+        return Status.SUCCESS
+
+
+class _AlwaysWave:
+    """A planner that answers every report with the same one-step plan."""
+
+    def next_step(self, task, history, feedback):
+        return None if history and history[-1].outcome == "planned" else Step("wave", ("robot",))
+
+
+@pytest.mark.parametrize("strategy", ["inner-monologue", "saycan"])
+def test_a_step_end_planner_repeating_a_success_that_changes_nothing_ends_the_episode(strategy):
+    # Before: one routine replan per tick until the time limit (601 in 30 s); a held block also
+    # read as on the table had inner-monologue pick it again the same way on the arm.
+    episode = make_symbolic_episode(
+        _AlwaysWave(), strategy=strategy, skills=[_Wave], limits=EpisodeLimits(time_limit_s=30)
+    )
+    record = episode.run()
+    replans = episode.events.of_kind("replan")
+    if strategy == "saycan":  # it never replans after a success: nothing to repeat
+        assert record.success and not replans
+        return
+    assert not record.success
+    assert record.failure_reason.startswith("no progress: 'Wave at the robot' succeeded 3 times in a row")
+    assert record.replans == 2 and len(replans) == 2  # the refusal is final: no fallback replan after it
+    assert (
+        "[Progress: Wave at the robot succeeded 2 times in a row with nothing changed]"
+        in replans[1]["feedback"]
+    )
+
+
+def test_routine_successes_count_only_while_the_same_step_succeeds_with_the_same_report():
+    guard = NoProgressGuard()
+    quiet = (Feedback("nothing of note", "Scene description"),)
+    moved = (Feedback("the red block is on the table", "Scene description"),)
+    wave = "Wave at the robot"
+    assert guard.repeats(wave, "succeeded", quiet, recovery=False, moved_on=False) == 0  # a first success
+    assert guard.repeats(wave, "succeeded", quiet, recovery=False, moved_on=False) == 2
+    assert guard.repeats(wave, "succeeded", moved, recovery=False, moved_on=False) == 0  # the report changed
+    assert guard.repeats(wave, "succeeded", moved, recovery=False, moved_on=False) == 2
+    assert guard.repeats("Pick the red block", "succeeded", moved, recovery=False, moved_on=False) == 0
+    assert guard.repeats(wave, "aborted", moved, recovery=False, moved_on=False) == 0  # a timer's cut
+    assert guard.repeats(wave, "succeeded", moved, recovery=False, moved_on=False) == 0
 
 
 def test_a_step_whose_detector_answers_changed_made_progress():

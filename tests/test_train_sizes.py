@@ -40,6 +40,20 @@ def test_patch_px_sets_the_grid_and_a_resume_of_another_size_resizes_the_tower(t
     assert back.model.config.vision_config.patch_size == 16
     assert back.model.vision_model.embeddings.position_embedding.shape == (1, 1 + 2 * 2, TINY.vision_hidden)
     assert len(back.detect(frame, (Constraint("the red block is on the table"),))) == 1
+    tower_only = tiny_config(
+        TrainConfig(
+            train_set=str(scenes),
+            out_dir=str(tmp_path / "tower"),
+            vision_from=str(tmp_path / "coarse"),
+            patch_px=8,
+        )
+    )
+    lines.clear()
+    assert (
+        Blip2Detector(train(tower_only, spec=TINY, echo=lines.append)).model.config.vision_config.patch_size
+        == 8
+    )
+    assert any("vision tower from" in line and "resized to 8 px" in line for line in lines)
     fewer_tokens = tiny_config(
         TrainConfig(
             train_set=str(scenes),
