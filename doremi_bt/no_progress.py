@@ -3,11 +3,8 @@ reports is recognised, told to the planner, and after ``max_repeats`` ends the e
 
 A recovery replan repeats an earlier one when the step that failed, how it ended and the feedback
 on it are the same, no step has succeeded since, and the detector's answers did not change while
-the step ran (a drop seen as "holding: yes" then "no" is a change: the world moved). A routine
-replan (a step-end strategy's, after a success) repeats the one before it when the same step
-succeeded again with the same report: a held block also read as on the table has a step-end
-planner pick it again every tick otherwise. It reads only what a real robot has (the plan and the
-detector's answers), never the simulator.
+the step ran (a drop seen as "holding: yes" then "no" is a change: the world moved). It reads only
+what a real robot has (the plan and the detector's answers), never the simulator.
 """
 
 from __future__ import annotations
@@ -29,7 +26,6 @@ class NoProgressGuard:
         self._repeats: Counter[tuple[str, ...]] = Counter()
         self._answers: dict[str, set[tuple[tuple[str, bool], ...]]] = {}  # per running step label
         self._progress = False  # since the last replan: a step succeeded, or the answers changed
-        self._last_key: tuple[str, ...] | None = None  # the previous replan's, where it was counted
 
     def observe(self, event: Mapping[str, Any]) -> None:
         kind = event["kind"]
@@ -48,15 +44,12 @@ class NoProgressGuard:
     ) -> int:
         """How many times in a row (this one included) the step ``action`` has ended as ``outcome``
         with this ``feedback`` and nothing changed. ``moved_on``: another step succeeded since the
-        last replan. A replan after progress starts the count anew; so does a routine one (0),
-        unless its step succeeded exactly as the step before the previous replan did."""
+        last replan. A routine replan, or one after progress, starts the count anew (0)."""
         progressed, self._progress = self._progress or moved_on, False
-        key = (action, outcome, *(_STEP_INDEX.sub("", item.render()) for item in feedback))
-        counted = recovery or outcome == "succeeded"
-        if progressed or not counted or (not recovery and key != self._last_key):
+        if progressed or not recovery:
             self._repeats.clear()
-        self._last_key = key if counted else None
-        if not counted:
+        if not recovery:
             return 0
+        key = (action, outcome, *(_STEP_INDEX.sub("", item.render()) for item in feedback))
         self._repeats[key] += 1
-        return self._repeats[key] if recovery or self._repeats[key] > 1 else 0
+        return self._repeats[key]

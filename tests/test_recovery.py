@@ -7,7 +7,7 @@ from py_trees.common import Status
 
 from doremi_bt.episode import EpisodeLimits
 from doremi_bt.no_progress import NoProgressGuard
-from doremi_bt.plan import Feedback, Step
+from doremi_bt.plan import Constraint, Feedback, Step
 from doremi_bt.rule_planner import RulePlanner
 from doremi_bt.skill import SkillLeaf
 from doremi_bt.symbolic import SymbolicOracle, SymbolicWorld, stacked_in_order
@@ -91,45 +91,31 @@ class _Wave(SkillLeaf):
 
 
 class _AlwaysWave:
-    """A planner that answers every report with the same one-step plan."""
+    """A planner that answers every report with the same one-step plan, whose success check
+    ("holding brown") never passes."""
 
     def next_step(self, task, history, feedback):
-        return None if history and history[-1].outcome == "planned" else Step("wave", ("robot",))
+        if history and history[-1].outcome == "planned":
+            return None
+        return Step("wave", ("robot",), (Constraint("The robot is holding brown block"),))
 
 
-@pytest.mark.parametrize("strategy", ["inner-monologue", "saycan"])
-def test_a_step_end_planner_repeating_a_success_that_changes_nothing_ends_the_episode(strategy):
-    # Before: one routine replan per tick until the time limit (601 in 30 s); a held block also
-    # read as on the table had inner-monologue pick it again the same way on the arm.
+def test_a_refused_step_end_replan_ends_the_episode_the_fallback_replan_cannot_get_round_it():
+    # The step-end check's recovery replan is refused (no progress); before, the tree's fallback
+    # Replan node then replanned "periodic" (a routine replan, never refused) once per tick until
+    # the time limit: 601 replans in 30 s.
     episode = make_symbolic_episode(
-        _AlwaysWave(), strategy=strategy, skills=[_Wave], limits=EpisodeLimits(time_limit_s=30)
+        _AlwaysWave(), strategy="inner-monologue", skills=[_Wave], limits=EpisodeLimits(time_limit_s=30)
     )
     record = episode.run()
     replans = episode.events.of_kind("replan")
-    if strategy == "saycan":  # it never replans after a success: nothing to repeat
-        assert record.success and not replans
-        return
     assert not record.success
     assert record.failure_reason.startswith("no progress: 'Wave at the robot' succeeded 3 times in a row")
-    assert record.replans == 2 and len(replans) == 2  # the refusal is final: no fallback replan after it
+    assert record.replans == 2 and [r["reason"] for r in replans] == ["step end: success check failed"] * 2
     assert (
         "[Progress: Wave at the robot succeeded 2 times in a row with nothing changed]"
         in replans[1]["feedback"]
     )
-
-
-def test_routine_successes_count_only_while_the_same_step_succeeds_with_the_same_report():
-    guard = NoProgressGuard()
-    quiet = (Feedback("nothing of note", "Scene description"),)
-    moved = (Feedback("the red block is on the table", "Scene description"),)
-    wave = "Wave at the robot"
-    assert guard.repeats(wave, "succeeded", quiet, recovery=False, moved_on=False) == 0  # a first success
-    assert guard.repeats(wave, "succeeded", quiet, recovery=False, moved_on=False) == 2
-    assert guard.repeats(wave, "succeeded", moved, recovery=False, moved_on=False) == 0  # the report changed
-    assert guard.repeats(wave, "succeeded", moved, recovery=False, moved_on=False) == 2
-    assert guard.repeats("Pick the red block", "succeeded", moved, recovery=False, moved_on=False) == 0
-    assert guard.repeats(wave, "aborted", moved, recovery=False, moved_on=False) == 0  # a timer's cut
-    assert guard.repeats(wave, "succeeded", moved, recovery=False, moved_on=False) == 0
 
 
 def test_a_step_whose_detector_answers_changed_made_progress():
