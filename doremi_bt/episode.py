@@ -294,8 +294,8 @@ class Episode:
         not_before_s: float | None = None,
     ) -> int:
         assert self.tree is not None
-        if self.failure_reason is not None:  # refused once, refused for good: no fallback replan
-            raise ReplanRefused(self.failure_reason)  # gets round the reason (a tree's Replan node)
+        if self.failure_reason is not None:  # refused for good: a fallback Replan cannot get round it
+            raise ReplanRefused(self.failure_reason)
         given = tuple(feedback)
         if recovery and self.recoveries >= self.limits.max_replans:
             said = "; ".join(f.text for f in given)
@@ -327,8 +327,7 @@ class Episode:
         raise ReplanRefused(reason)
 
     def _no_progress_note(self, feedback: tuple[Feedback, ...], recovery: bool) -> tuple[Feedback, ...]:
-        """Tell the planner when the step it chose failed again the same way with nothing changed,
-        and refuse the replan after ``max_repeats`` such failures in a row."""
+        """Tell the planner of a step failing again the same way; refuse after ``max_repeats`` in a row."""
         last = self.history.last
         if last is None:
             return ()
@@ -363,8 +362,7 @@ class Episode:
         return {"false_alarm": False, "latency_s": judgement.latency_s}
 
     def _abort_figures(self) -> dict[str, Any]:
-        """An abort caused by a violation at this instant carries its reaction latency, or is
-        marked a false abort when the world bore the violation out not."""
+        """A violation's abort at this instant: its reaction latency, or a false abort (the world says)."""
         if self._last_judgement is None:
             return {}
         at_s, judgement = self._last_judgement
