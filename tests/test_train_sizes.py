@@ -1,6 +1,7 @@
-"""`detector train --patch-px`: the ViT's patch size is the user's to pick, the per-patch targets
-follow its grid, and a folder of another patch size resumes with its tower resized (the patch
-kernel embeds a patch as the old kernel embeds it resized; the position grid interpolated)."""
+"""`detector train --patch-px`: the ViT's patch size is the user's to pick (an 8 x 8 grid over any
+image size by default), the per-patch targets follow its grid, and a folder of another patch size
+resumes with its tower resized (the patch kernel embeds a patch as the old kernel embeds it
+resized; the position grid interpolated)."""
 
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ from doremi_bt.errors import ConfigError  # noqa: E402
 from doremi_bt.plan import Constraint  # noqa: E402
 from doremi_bt.vlm.dataset import DatasetConfig, generate_scenes  # noqa: E402
 from doremi_bt.vlm.detector import Blip2Detector  # noqa: E402
+from doremi_bt.vlm.model import SmallBlip2Spec  # noqa: E402
 from doremi_bt.vlm.patch_resize import resize_patch_kernel, resize_positions  # noqa: E402
 from doremi_bt.vlm.train import train  # noqa: E402
 from doremi_bt.vlm.train_config import TrainConfig, tiny_config  # noqa: E402
@@ -103,3 +105,22 @@ def test_resized_positions_keep_the_class_token_and_a_smooth_grid() -> None:
     assert resized[0, 0, 0] == -7.0
     square = resized[0, 1:, 0].reshape(4, 4)
     assert bool((square[:, 1:] >= square[:, :-1]).all()) and bool((square[1:] >= square[:-1]).all())
+
+
+def test_the_patch_grid_follows_the_image_size() -> None:
+    spec = SmallBlip2Spec.for_image_size(96)
+    assert (spec.image_size_px, spec.patch_size_px) == (96, 12)
+    with pytest.raises(ConfigError, match="multiple of 8"):
+        SmallBlip2Spec.for_image_size(100)
+
+
+def test_the_default_image_size_is_the_arm_cameras() -> None:
+    # doremi_bt.vlm may not import the simulator, so the size is written twice: keep them equal
+    from doremi_bt.vlm.dataset import DEFAULT_IMAGE_SIZE_PX
+    from robots.arm_world import CAMERA_SIZE_PX
+    from robots.humanoid_config import CAMERA_SIZE_PX as HUMANOID_CAMERA_SIZE_PX
+
+    assert (
+        DEFAULT_IMAGE_SIZE_PX == CAMERA_SIZE_PX == HUMANOID_CAMERA_SIZE_PX == SmallBlip2Spec().image_size_px
+    )
+    assert SmallBlip2Spec() == SmallBlip2Spec.for_image_size(CAMERA_SIZE_PX)

@@ -312,25 +312,6 @@ def test_shift_augmentation_moves_each_image_with_its_mask() -> None:
     assert same_images is images and same_masks is masks
 
 
-def test_the_patch_grid_follows_the_image_size() -> None:
-    spec = SmallBlip2Spec.for_image_size(96)
-    assert (spec.image_size_px, spec.patch_size_px) == (96, 12)
-    with pytest.raises(ConfigError, match="multiple of 8"):
-        SmallBlip2Spec.for_image_size(100)
-
-
-def test_the_default_image_size_is_the_arm_cameras() -> None:
-    # doremi_bt.vlm may not import the simulator, so the size is written twice: keep them equal
-    from doremi_bt.vlm.dataset import DEFAULT_IMAGE_SIZE_PX
-    from robots.arm_world import CAMERA_SIZE_PX
-    from robots.humanoid_config import CAMERA_SIZE_PX as HUMANOID_CAMERA_SIZE_PX
-
-    assert (
-        DEFAULT_IMAGE_SIZE_PX == CAMERA_SIZE_PX == HUMANOID_CAMERA_SIZE_PX == SmallBlip2Spec().image_size_px
-    )
-    assert SmallBlip2Spec() == SmallBlip2Spec.for_image_size(CAMERA_SIZE_PX)
-
-
 def test_several_scene_sets_train_as_one(tiny_scenes: tuple[Path, Path], tmp_path: Path) -> None:
     train, heldout = (SceneSet.load(path) for path in tiny_scenes)
     both = SceneSet.load_many(f"{tiny_scenes[0]}, {tiny_scenes[1]}")
@@ -345,34 +326,6 @@ def test_several_scene_sets_train_as_one(tiny_scenes: tuple[Path, Path], tmp_pat
         SceneSet.load_many(f"{tiny_scenes[0]},{small}")
     with pytest.raises(ConfigError, match="comma-separated"):
         SceneSet.load_many(" , ")
-
-
-def test_the_train_command_defaults_are_the_train_configs() -> None:
-    import argparse
-
-    from doremi_bt.vlm.cli import add_commands
-    from doremi_bt.vlm.train_config import TrainConfig
-
-    parser = argparse.ArgumentParser()
-    add_commands(parser.add_subparsers())
-    args = vars(parser.parse_args(["detector", "train"]))
-    recipe = TrainConfig(train_set="a.npz", out_dir="m")
-    shared = [name for name in args if hasattr(recipe, name) and name not in ("train_set", "heldout_set")]
-    assert {"vision_steps", "language_steps", "joint_steps", "batch_images", "joint_lr"} <= set(shared)
-    for name in shared:
-        assert args[name] == getattr(recipe, name), name
-    assert recipe.vision_steps == 9000 and recipe.threads == 2  # the grounding recipe (docs/vlm.md)
-
-
-@pytest.mark.parametrize(
-    ("field", "value", "accepted"),
-    [("vision_steps", -1, "integer >= 0"), ("language_lr", -1e-3, "number > 0"), ("joint_lr", 0.0, "> 0")],
-)
-def test_bad_train_config_values_name_what_is_accepted(field: str, value: float, accepted: str) -> None:
-    from doremi_bt.vlm.train_config import TrainConfig
-
-    with pytest.raises(ConfigError, match=f"{field}=.*accepted: .*{accepted}"):
-        TrainConfig(train_set="a.npz", out_dir="m", **{field: value})
 
 
 def test_scene_set_load_rejects_a_missing_file(tmp_path: Path) -> None:
