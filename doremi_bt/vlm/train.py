@@ -82,11 +82,11 @@ def _load_weights(model: Any, folder: str, prefix: str) -> bool:
     resized = fit_patch_size(part, target.state_dict(), "" if prefix else "vision_model.")
     try:
         result = target.load_state_dict(part, strict=False)
-    except RuntimeError as error:  # a tensor of another shape: another query-token count
+    except RuntimeError as error:  # a tensor of another shape: other query tokens, image size, widths
         detail = str(error).strip().splitlines()[-1].strip()
         raise ConfigError(
             f"{folder!r} does not fit this model ({detail}); accepted: a folder trained with the same "
-            "--query-tokens (the patch size may differ: the tower is resized)"
+            "--query-tokens on images of the same size (the patch size may differ: the tower is resized)"
         ) from None
     missing = [k for k in result.missing_keys if not k.endswith("lm_head.weight")]  # tied to the embeddings
     if missing or result.unexpected_keys:
