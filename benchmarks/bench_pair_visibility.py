@@ -18,8 +18,8 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
 from doremi_bt.errors import ConfigError, DetectorError
 from doremi_bt.vlm.dataset import SceneSet
-from doremi_bt.vlm.detector import BUNDLED_WEIGHTS, DetectorOptions, check_model_folder, default_views
-from doremi_bt.vlm.evaluate import has_block_on, model_probabilities, upper_block_slot
+from doremi_bt.vlm.detector import BUNDLED_WEIGHTS
+from doremi_bt.vlm.evaluate import has_block_on, model_probabilities, prepare_evaluation, upper_block_slot
 
 PIXEL_BINS = (0, 20, 30, 40, 60)  # lower edges of the bins of X's visible pixels
 
@@ -55,13 +55,9 @@ def main() -> int:
     parser.add_argument("--threads", type=int, default=2)
     args = parser.parse_args()
     try:
-        import torch
-
         from doremi_bt.vlm.model import load_checkpoint
 
-        views = args.views if args.views is not None else default_views(args.model)
-        DetectorOptions(views=views, threshold=args.threshold, threads=args.threads)
-        torch.set_num_threads(args.threads)
+        folder, views = prepare_evaluation(args.model, args.views, args.threads, args.threshold)
         scenes = SceneSet.load_many(args.scenes)
         if not any(
             q.label and upper_block_slot(scenes, q.scene, q.text) is not None for q in scenes.questions
@@ -70,7 +66,7 @@ def main() -> int:
                 f"{args.scenes!r} asks of no stacked block pair ('X on Y', both blocks); accepted: an arm "
                 "scene set (doremi-bt detector dataset)"
             )
-        model, tokenizer, processor, qformer_tokenizer = load_checkpoint(check_model_folder(args.model))
+        model, tokenizer, processor, qformer_tokenizer = load_checkpoint(folder)
     except (ConfigError, DetectorError) as error:
         print(f"bench_pair_visibility: error: {error}", file=sys.stderr)
         return 2

@@ -1,5 +1,6 @@
 """`detector train`'s settings: the command's defaults are ``TrainConfig``'s (one recipe), and a
-bad value names what is accepted. Torch-free: neither module imports torch."""
+bad value names what is accepted (`detector eval`'s too, before it loads anything). The settings
+module and the CLI import no torch."""
 
 from __future__ import annotations
 
@@ -34,3 +35,18 @@ def test_bad_train_config_values_name_what_is_accepted(field: str, value: float,
 
     with pytest.raises(ConfigError, match=f"{field}=.*accepted: .*{accepted}"):
         TrainConfig(train_set="a.npz", out_dir="m", **{field: value})
+
+
+@pytest.mark.parametrize(
+    ("option", "accepted"), [("--threshold=1.5", "a probability in"), ("--threads=0", "integer >= 1")]
+)
+def test_detector_eval_refuses_bad_options_before_it_loads_anything(
+    option: str, accepted: str, capsys
+) -> None:
+    pytest.importorskip("torch")
+    from doremi_bt.cli import main
+
+    # The scene set does not exist: the options are checked first, so their error is the one given.
+    assert main(["detector", "eval", "--scenes", "missing.npz", option]) == 2
+    error = capsys.readouterr().err.strip()
+    assert error.count("\n") == 0 and accepted in error

@@ -215,17 +215,11 @@ def _model_dir(argument: str | None) -> str:
 
 
 def _eval(args: argparse.Namespace) -> int:
-    import torch
-
     from doremi_bt.vlm.dataset import SceneSet
-    from doremi_bt.vlm.detector import DetectorOptions, check_model_folder, default_views
-    from doremi_bt.vlm.evaluate import evaluate_model, paper_rows
+    from doremi_bt.vlm.evaluate import evaluate_model, paper_rows, prepare_evaluation
     from doremi_bt.vlm.model import load_checkpoint
 
-    views = args.views if args.views is not None else default_views(args.model)
-    DetectorOptions(views=views)  # the detector's check: a clear error before anything loads
-    torch.set_num_threads(args.threads)
-    folder = check_model_folder(_model_dir(args.model))
+    folder, views = prepare_evaluation(_model_dir(args.model), args.views, args.threads, args.threshold)
     scenes = SceneSet.load_many(args.scenes)
     model, tokenizer, processor, qformer_tokenizer = load_checkpoint(folder)
     result = evaluate_model(model, tokenizer, processor, scenes, args.threshold, views, qformer_tokenizer)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -205,6 +206,23 @@ def model_probabilities(
             log_odds = score_questions(model, features, index, torch.tensor(ids), torch.tensor(mask), *yes_no)
             out[rows] = torch.sigmoid(log_odds).numpy()
     return out.tolist()
+
+
+def prepare_evaluation(
+    folder: str | Path, views: int | None, threads: int, threshold: float = 0.5
+) -> tuple[Path, int]:
+    """The checks ``detector eval`` (and the benches beside it) make before anything loads: the
+    options as the detector checks them, the folder a checkpoint; ``views`` None is the folder's
+    default. Sets torch's threads; returns the folder and the views to read it with."""
+    import torch
+
+    from doremi_bt.vlm.detector import DetectorOptions, check_model_folder, default_views
+
+    views = views if views is not None else default_views(folder)
+    DetectorOptions(views=views, threshold=threshold, threads=threads)
+    checked = check_model_folder(folder)
+    torch.set_num_threads(threads)
+    return checked, views
 
 
 def evaluate_model(

@@ -68,9 +68,9 @@ class _Log:
             self.echo(line)
 
 
-def _load_weights(model: Any, folder: str, prefix: str) -> bool:
+def _load_weights(model: Any, folder: str, prefix: str) -> str:
     """Load the weights under ``prefix`` ("" for all) from a model folder written by train; a
-    tower of another patch size is resized to this one (returns whether it was)."""
+    tower of another patch size is resized to this one. Returns what the log should add."""
     from safetensors.torch import load_file
 
     path = Path(folder) / "model.safetensors"
@@ -96,11 +96,11 @@ def _load_weights(model: Any, folder: str, prefix: str) -> bool:
         )
     if not prefix:
         model.tie_weights()
-    return resized
-
-
-def _resized_note(resized: bool, spec: SmallBlip2Spec) -> str:
-    return f"; its patch kernel and positions resized to {spec.patch_size_px} px" if resized else ""
+    return (
+        f"; its patch kernel and positions resized to {model.config.vision_config.patch_size} px"
+        if resized
+        else ""
+    )
 
 
 def _check_same_vocabulary(tokenizer: Any, folder: str) -> None:
@@ -218,16 +218,16 @@ def train(
         _check_same_form(config.resume_from, config.question_conditioned)
         _check_same_vocabulary(tokenizer, config.resume_from)
         with colour_words.plain_embeddings(model):
-            resized = _load_weights(model, config.resume_from, "")
+            note = _load_weights(model, config.resume_from, "")
         if not colour_words.load_state(model, config.resume_from) and masked:
             raise ConfigError(
                 f"{config.resume_from!r} has no {colour_words.STATE_FILE}; "
                 "accepted: a model folder from train"
             )
-        log(f"all weights from {config.resume_from} (stage 1 skipped){_resized_note(resized, spec)}")
+        log(f"all weights from {config.resume_from} (stage 1 skipped){note}")
     elif config.vision_from:
-        resized = _load_weights(model, config.vision_from, "vision_model.")
-        log(f"vision tower from {config.vision_from} (stage 1 skipped){_resized_note(resized, spec)}")
+        note = _load_weights(model, config.vision_from, "vision_model.")
+        log(f"vision tower from {config.vision_from} (stage 1 skipped){note}")
     else:
         (train_vision if masked else train_vision_on_sentences)(model, processor, scenes, config, log)
         save()  # a tower to resume from (--vision-from)
