@@ -12,6 +12,11 @@ and checked once more when the skill reports success. Pending on the skill's wor
 first "Yes" keeps one false positive of a noisy detector from arming the constraint early.
 Constraints the skill ends on purpose (a place releasing its block) stop being watched from then.
 
+A constraint is *established* from the step's start when the step did not set out to achieve it
+(the plan states it holds: a lower pair of the tower while the next block is placed), and from its
+first "Yes" otherwise. A hedged "No" (``Verdict.hedged``: the detector was unsure) does not
+overturn an established constraint, in the watch or in the final check; a sure "No" does.
+
 A detector may answer late (``RunContext.latency_s``: a VLM at 1 Hz, a cloud model): a verdict
 then carries the time of the frame it judges, at most one query is awaited per step, and a
 condition never acts on a verdict about a frame from before its watch began (the step's start,
@@ -63,6 +68,7 @@ class StepMonitor:
         self.last_query_s: float | None = None  # [s] frame time of the latest query asked
         self.next_due_s: float | None = None  # [s] sim time of the next periodic query
         self.verdicts: dict[Constraint, Verdict] = {}  # the latest answers that have arrived
+        self.established: set[Constraint] = set()  # seen holding: a hedged No does not overturn them
         self.verdicts_frame_s: float | None = None  # [s] the frame those answers judge
         self.detector_confirmations: dict[Constraint, int] = dict.fromkeys(self.constraints, 1)
         self.latency_s = 0.0
@@ -144,6 +150,12 @@ class StepMonitor:
         self.last_query_s = now
         self._in_flight = (now, now + self.latency_s, dict(zip(self.constraints, verdicts, strict=True)))
 
+    def believed(self, constraint: Constraint) -> bool:
+        """Whether the step takes ``constraint`` as holding on its latest answer: a Yes, or a hedged
+        No about an established constraint (what a replan hears)."""
+        verdict = self.verdicts[constraint]
+        return verdict.satisfied or (verdict.hedged and constraint in self.established)
+
     def _receive(self, now: float) -> None:
         """Hand over the answers in flight once their arrival time has come."""
         if self._in_flight is not None and now >= self._in_flight[1] - TIME_EPSILON_S:
@@ -188,6 +200,10 @@ class ConstraintCondition(py_trees.behaviour.Behaviour):  # type: ignore[misc]
         self._noes = []
         self._since_s = self.monitor.now_s
         self._final_since_s = None
+        if self._was_pending:
+            self.monitor.established.discard(self.constraint)
+        else:  # the plan states it holds as the step begins
+            self.monitor.established.add(self.constraint)
 
     def _pending(self, skill: SkillLeaf | None) -> bool:
         """The skill has yet to achieve what this constraint states."""
@@ -220,7 +236,9 @@ class ConstraintCondition(py_trees.behaviour.Behaviour):  # type: ignore[misc]
         assert frame_s is not None
         # A verdict about a frame from the skill's success on is the final check: one answer decides.
         final = self._final_since_s is not None and frame_s >= self._final_since_s - TIME_EPSILON_S
-        if verdict.satisfied:
+        if verdict.satisfied and not pending:
+            self.monitor.established.add(self.constraint)
+        if verdict.satisfied or (verdict.hedged and self.constraint in self.monitor.established):
             self._noes = []
             if self._final_since_s is not None and not final:
                 self.feedback_message = f"awaiting the final verdict (held at {frame_s:.2f} s: {verdict})"
@@ -241,7 +259,7 @@ class ConstraintCondition(py_trees.behaviour.Behaviour):  # type: ignore[misc]
         assert self.monitor.context is not None
         # Every constraint's latest verdict, those the skill ended on purpose too: after a place
         # released its block, "the robot is not holding red block" is what the planner must hear.
-        latest = {c.text: v.satisfied for c, v in self.monitor.verdicts.items()}
+        latest = {c.text: self.monitor.believed(c) for c in self.monitor.verdicts}
         self.monitor.context.emit(
             "violation", step=self.violation.step, constraint=self.violation.constraint, latest=latest
         )

@@ -30,10 +30,16 @@ Answer = float | bool
 
 @dataclass(frozen=True)
 class Verdict:
-    """Whether a constraint holds, with the detector's probability when it gave one."""
+    """Whether a constraint holds, with the detector's probability when it gave one.
+
+    ``hedged`` marks a "No" too unsure to overturn a constraint already seen holding (a detector
+    with a ``release`` probability below its threshold answered between the two): the conditions
+    then keep the constraint holding, since a misread of a steady scene looks like that and a
+    change of it rarely does (docs/detectors.md "Hedged answers")."""
 
     satisfied: bool
     probability: float | None = None
+    hedged: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.satisfied, (bool, np.bool_)):
@@ -49,9 +55,11 @@ class Verdict:
                     f"Verdict(probability={self.probability!r}): accepted: None or a probability in [0, 1]"
                 )
             object.__setattr__(self, "probability", probability)
+        if self.hedged and self.satisfied:
+            raise DetectorError("Verdict(satisfied=True, hedged=True): only a No can be hedged")
 
     def __str__(self) -> str:
-        word = "yes" if self.satisfied else "no"
+        word = "yes" if self.satisfied else "hedged no" if self.hedged else "no"
         return word if self.probability is None else f"{word} (p={self.probability:.2f})"
 
 

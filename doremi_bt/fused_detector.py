@@ -75,10 +75,12 @@ class AllOf:
         for verdicts in zip(*answers, strict=True):
             probabilities = [v.probability for v in verdicts]
             satisfied = all(v.satisfied for v in verdicts)
+            hedged = not satisfied and all(v.satisfied or v.hedged for v in verdicts)  # no sure No
             if all(p is not None for p in probabilities):
-                combined.append(Verdict(satisfied, min(p for p in probabilities if p is not None)))
+                lowest = min(p for p in probabilities if p is not None)
+                combined.append(Verdict(satisfied, lowest, hedged=hedged))
             else:
-                combined.append(Verdict(satisfied))
+                combined.append(Verdict(satisfied, hedged=hedged))
         return combined
 
     def __repr__(self) -> str:

@@ -82,6 +82,14 @@ def test_all_of_says_yes_only_when_every_member_does():
     assert a.batches == b.batches == [[HOLD.text, ON.text, FREE.text]]
 
 
+def test_all_of_hedges_a_no_only_when_no_member_is_sure_of_it():
+    unsure, sure = Verdict(False, 0.3, hedged=True), Verdict(False, 0.02)
+    a = Recording({HOLD.text: unsure, ON.text: unsure, FREE.text: True})
+    b = Recording({HOLD.text: True, ON.text: sure, FREE.text: unsure})
+    verdicts = AllOf([a, b]).detect(object(), [HOLD, ON, FREE])
+    assert [(v.satisfied, v.hedged) for v in verdicts] == [(False, True), (False, False), (False, True)]
+
+
 def test_a_members_error_names_its_route():
     bad = Recording({HOLD.text: "yes"})
     with pytest.raises(DetectorError, match=r"^holding \(Recording\): detector answered 'yes'"):

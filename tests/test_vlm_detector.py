@@ -371,12 +371,15 @@ def test_a_few_training_steps_write_a_loadable_detector(
 @pytest.mark.skipif(not (BUNDLED_WEIGHTS / "config.json").is_file(), reason="no bundled weights")
 def test_bundled_detector_reads_a_real_camera_frame() -> None:
     from doremi_bt.vlm.bundled import make_bundled_detector
-    from doremi_bt.vlm.detector import BUNDLED_VIEWS, default_views
+    from doremi_bt.vlm.detector import BUNDLED_RELEASE, BUNDLED_VIEWS, default_views
     from robots.arm_world import ArmWorld, ArmWorldConfig
 
     detector = make_bundled_detector("")
     assert detector.inner.options.views == BUNDLED_VIEWS == default_views(None) == 2
     assert default_views(BUNDLED_WEIGHTS) == BUNDLED_VIEWS and default_views("/elsewhere") == 1
+    assert detector.inner.options.release == BUNDLED_RELEASE  # hedged Nos (tests/test_hedged.py)
+    assert make_bundled_detector("threshold=0.1").inner.options.release == 0.1
+    assert make_bundled_detector("release=0.5").inner.options.release == 0.5  # off: every No counts
     with ArmWorld(ArmWorldConfig(block_colors=("brown", "red", "green"))) as world:
         world.reset(np.random.default_rng(0))
         verdicts = detector.detect(

@@ -18,6 +18,7 @@ from typing import Any
 from doremi_bt.errors import ConfigError, DetectorError
 from doremi_bt.vlm.detector import (
     BUNDLED_CONFIRM,
+    BUNDLED_RELEASE,
     BUNDLED_VIEWS,
     BUNDLED_WEIGHTS,
     Blip2Detector,
@@ -88,6 +89,8 @@ def make_bundled_detector(argument: str, *, task: Any = None, world: Any = None,
         options = replace(options, confirm=BUNDLED_CONFIRM)
     if "views=" not in rest and folder == BUNDLED_WEIGHTS:  # the shifts were chosen on the arm's frames
         options = replace(options, views=BUNDLED_VIEWS)
+    if "release=" not in rest and folder == BUNDLED_WEIGHTS:  # measured in the arm's loop only
+        options = replace(options, release=min(BUNDLED_RELEASE, options.threshold))
     if not (folder / "config.json").is_file():
         raise DetectorError(
             f"no bundled weights in {str(folder)!r}; train them with 'doremi-bt detector train' "

@@ -32,7 +32,9 @@ SUPPORTED_MODEL_TYPES = ("blip-2", "instructblip")
 REQUIRED_FILES = ("config.json", "preprocessor_config.json")
 BUNDLED_CONFIRM = 3  # --detector vlm: 3 agreeing Nos make a violation (0.4 s more reaction time)
 BUNDLED_VIEWS = 2  # --detector vlm: +0.5 points held out for ~1 ms a call (docs/vlm.md)
+BUNDLED_RELEASE = 0.15  # --detector vlm (arm): a No above p 0.15 is hedged (docs/detectors.md)
 VIEW_CHOICES = (1, len(VIEW_OFFSETS_PX))
+OPTION_NAMES = ("device", "dtype", "threshold", "release", "threads", "confirm", "views")
 
 
 @dataclass(frozen=True)
@@ -48,6 +50,9 @@ class DetectorOptions:
     threads: int | None = None  # torch intra-op threads on CPU; None leaves torch's setting
     confirm: int = 1  # consecutive "No" answers a condition needs to call a violation (1: the paper)
     views: int = 1  # shifted copies of the frame whose image features are averaged (1: the frame only)
+    # A No above this probability is hedged: it does not overturn a constraint already seen
+    # holding (None: every No counts, the paper; must not exceed the threshold).
+    release: float | None = None
 
     def __post_init__(self) -> None:
         if self.dtype not in DTYPES:
@@ -62,6 +67,10 @@ class DetectorOptions:
             raise ConfigError(f"confirm={self.confirm!r}; accepted: an integer >= 1")
         if self.views not in VIEW_CHOICES:
             raise ConfigError(f"views={self.views!r}; accepted: {' or '.join(map(str, VIEW_CHOICES))}")
+        if self.release is not None and not 0.0 < self.release <= self.threshold:
+            raise ConfigError(
+                f"release={self.release!r}; accepted: a probability in (0, threshold={self.threshold}]"
+            )
 
     @classmethod
     def parse(cls, text: str) -> DetectorOptions:
@@ -70,14 +79,15 @@ class DetectorOptions:
         for part in filter(None, (p.strip() for p in text.split(","))):
             key, sep, value = part.partition("=")
             key = key.strip()
-            if not sep or key not in ("device", "dtype", "threshold", "threads", "confirm", "views"):
+            if not sep or key not in OPTION_NAMES:
                 raise ConfigError(
                     f"detector option {part!r}; accepted: device=cpu|cuda[:N], dtype={'|'.join(DTYPES)}, "
-                    "threshold=P, threads=N, confirm=N, views=1|2"
+                    "threshold=P, release=P, threads=N, confirm=N, views=1|2"
                 )
             try:
                 text_valued = key in ("device", "dtype")
-                values[key] = value if text_valued else float(value) if key == "threshold" else int(value)
+                real_valued = key in ("threshold", "release")
+                values[key] = value if text_valued else float(value) if real_valued else int(value)
             except ValueError:
                 raise ConfigError(f"detector option {part!r} is not a number") from None
         return cls(**values)
@@ -292,7 +302,8 @@ class Blip2Detector:
     def __repr__(self) -> str:
         return (
             f"Blip2Detector({str(self.folder)!r}, device={self.options.device!r}, "
-            f"dtype={self.options.dtype!r}, threshold={self.options.threshold})"
+            f"dtype={self.options.dtype!r}, threshold={self.options.threshold}, "
+            f"release={self.options.release})"
         )
 
 
@@ -314,7 +325,12 @@ class ThresholdedDetector:
         from doremi_bt.detector import Verdict
 
         threshold = self.inner.options.threshold
-        return [Verdict(p >= threshold, p) for p in self.inner.detect(observation, constraints)]
+        release = self.inner.options.release
+        floor = threshold if release is None else release
+        return [
+            Verdict(p >= threshold, p, hedged=floor <= p < threshold)
+            for p in self.inner.detect(observation, constraints)
+        ]
 
     def __repr__(self) -> str:
         return repr(self.inner)
@@ -349,7 +365,7 @@ def _split_argument(argument: str) -> tuple[str, DetectorOptions]:
 
 
 def make_blip2_detector(argument: str, *, task: Any = None, world: Any = None, rng: Any = None) -> Any:
-    """``--detector blip2:DIR[,device=cuda,dtype=float16,threshold=P]``: a local checkpoint."""
+    """``--detector blip2:DIR[,device=cuda,dtype=float16,threshold=P,release=P]``: a local checkpoint."""
     folder, options = _split_argument(argument)
     if not folder:
         raise DetectorError(
