@@ -21,7 +21,14 @@ import numpy as np
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
 from doremi_bt.plan import Constraint
-from doremi_bt.vlm.detector import BUNDLED_WEIGHTS, Blip2Detector, DetectorOptions, default_views
+from doremi_bt.vlm.detector import (
+    BUNDLED_WEIGHTS,
+    DTYPES,
+    Blip2Detector,
+    DetectorOptions,
+    default_dtype,
+    default_views,
+)
 from robots.arm_world import CAMERA_SIZE_PX, ArmWorld, ArmWorldConfig
 
 CONSTRAINTS = (
@@ -55,12 +62,19 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=200)
     parser.add_argument("--camera-size-px", type=int, default=CAMERA_SIZE_PX)
     parser.add_argument(
+        "--dtype",
+        default=None,
+        choices=DTYPES,
+        help="default: as --detector vlm for the bundled weights, else float32",
+    )
+    parser.add_argument(
         "--views", type=int, default=None, help="default: as --detector vlm for the bundled weights, else 1"
     )
     args = parser.parse_args()
 
     views = args.views if args.views is not None else default_views(args.model)
-    detector = Blip2Detector(args.model, DetectorOptions(threads=args.threads, views=views))
+    dtype = args.dtype or default_dtype(args.model)
+    detector = Blip2Detector(args.model, DetectorOptions(threads=args.threads, views=views, dtype=dtype))
     with ArmWorld(ArmWorldConfig(camera_size_px=args.camera_size_px)) as world:
         world.reset(np.random.default_rng(0))
         frame = world.render_rgb()
@@ -80,7 +94,7 @@ def main() -> None:
     p90 = times_ms[int(0.9 * len(times_ms)) - 1]
     print(
         f"{args.model}: batch of {len(CONSTRAINTS)} constraints on a {args.camera_size_px} px frame, "
-        f"{args.threads} thread(s), {views} view(s): median {median:.2f} ms, p90 {p90:.2f} ms, "
+        f"{args.threads} thread(s), {views} view(s), {dtype}: median {median:.2f} ms, p90 {p90:.2f} ms, "
         f"min {times_ms[0]:.2f} ms "
         f"over {args.repeats} calls "
         f"(target <= {TARGET_MS:.0f} ms: {'met' if median <= TARGET_MS else 'missed'})"

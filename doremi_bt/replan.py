@@ -23,6 +23,7 @@ from doremi_bt.feedback import (
     violation_feedback,
 )
 from doremi_bt.plan import Constraint, Feedback
+from doremi_bt.scene import consistent_scene
 from doremi_bt.skill import SkillLeaf, expected_after
 
 
@@ -58,13 +59,12 @@ class ContextNode(py_trees.behaviour.Behaviour):  # type: ignore[misc]
 
 
 def describe_scene(context: RunContext, source: str) -> Feedback | None:
-    """What the detector sees, as the facts it judges true among the world's describable ones."""
+    """What the detector sees, as the facts it judges true among the world's describable ones,
+    each object in one place (``doremi_bt.scene``: the likeliest of its places read true)."""
     constraints = list(context.scene_constraints())
     if not constraints:
         return None
-    return scene_feedback(
-        zip(constraints, (v.satisfied for v in context.ask(constraints, source)), strict=True)
-    )
+    return scene_feedback(consistent_scene(zip(constraints, context.ask(constraints, source), strict=True)))
 
 
 def failed_step_feedback(context: RunContext) -> Feedback:

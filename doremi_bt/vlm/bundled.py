@@ -18,6 +18,7 @@ from typing import Any
 from doremi_bt.errors import ConfigError, DetectorError
 from doremi_bt.vlm.detector import (
     BUNDLED_CONFIRM,
+    BUNDLED_DTYPE,
     BUNDLED_RELEASE,
     BUNDLED_VIEWS,
     BUNDLED_WEIGHTS,
@@ -27,6 +28,7 @@ from doremi_bt.vlm.detector import (
     knows_the_task,
     load_detector,
 )
+from doremi_bt.vlm.model import quantize_linear_layers
 
 HUMANOID_WEIGHTS = Path(__file__).parent / "weights_humanoid"
 ADAPTERS = "adapters"  # HUMANOID_WEIGHTS / ADAPTERS / <task name>: that task's LoRA adapter
@@ -70,10 +72,14 @@ def _with_adapter(folder: Path, options: DetectorOptions, task: str) -> Blip2Det
     if key not in _MERGED:
         from peft import PeftModel
 
-        detector = Blip2Detector(folder, options)
+        quantized = options.dtype == "qint8"  # merged in float32, then quantized
+        detector = Blip2Detector(folder, replace(options, dtype="float32") if quantized else options)
         adapted = PeftModel.from_pretrained(detector.model, str(folder / ADAPTERS / task))
         detector.model = adapted.merge_and_unload()
         detector.model.eval()
+        if quantized:
+            detector.model = quantize_linear_layers(detector.model)
+            detector.options = options
         _MERGED[key] = detector
     return _MERGED[key]
 
@@ -89,6 +95,8 @@ def make_bundled_detector(argument: str, *, task: Any = None, world: Any = None,
         options = replace(options, confirm=BUNDLED_CONFIRM)
     if "views=" not in rest and folder == BUNDLED_WEIGHTS:  # the shifts were chosen on the arm's frames
         options = replace(options, views=BUNDLED_VIEWS)
+    if "dtype=" not in rest and options.device == "cpu" and folder == BUNDLED_WEIGHTS:
+        options = replace(options, dtype=BUNDLED_DTYPE)  # int8 runs on the CPU only
     if "release=" not in rest and folder == BUNDLED_WEIGHTS:  # measured in the arm's loop only
         options = replace(options, release=min(BUNDLED_RELEASE, options.threshold))
     if not (folder / "config.json").is_file():

@@ -22,16 +22,17 @@ import numpy as np
 from doremi_bt.errors import ConfigError, DetectorError
 from doremi_bt.plan import Constraint
 from doremi_bt.vlm.image_features import features_of_views, is_question_conditioned, qformer_inputs
-from doremi_bt.vlm.model import load_checkpoint
+from doremi_bt.vlm.model import load_checkpoint, quantize_linear_layers
 from doremi_bt.vlm.pixels import VIEW_OFFSETS_PX, frames_to_pixel_values, shifted_views
 from doremi_bt.vlm.prompt import answer_token_ids, encode_questions, question_for
 
 BUNDLED_WEIGHTS = Path(__file__).parent / "weights"
-DTYPES = ("float32", "float16", "bfloat16")
+DTYPES = ("float32", "float16", "bfloat16", "qint8")  # qint8: int8 linear layers on CPU
 SUPPORTED_MODEL_TYPES = ("blip-2", "instructblip")
 REQUIRED_FILES = ("config.json", "preprocessor_config.json")
 BUNDLED_CONFIRM = 3  # --detector vlm: 3 agreeing Nos make a violation (0.4 s more reaction time)
-BUNDLED_VIEWS = 2  # --detector vlm: +0.5 points held out for ~1 ms a call (docs/vlm.md)
+BUNDLED_VIEWS = 2  # --detector vlm: +0.7-1.4 points on the seed-19 sets for 1.4x the time (docs/vlm.md)
+BUNDLED_DTYPE = "qint8"  # --detector vlm: int8 linear layers, 1.4x faster, within 0.15 points
 BUNDLED_RELEASE = 0.15  # --detector vlm (arm): a No above p 0.15 is hedged (docs/detectors.md)
 VIEW_CHOICES = (1, len(VIEW_OFFSETS_PX))
 OPTION_NAMES = ("device", "dtype", "threshold", "release", "threads", "confirm", "views")
@@ -59,6 +60,11 @@ class DetectorOptions:
             raise ConfigError(f"dtype={self.dtype!r}; accepted: {list(DTYPES)}")
         if not (self.device == "cpu" or self.device.startswith("cuda")):
             raise ConfigError(f"device={self.device!r}; accepted: 'cpu', 'cuda' or 'cuda:N'")
+        if self.dtype == "qint8" and self.device != "cpu":
+            raise ConfigError(
+                f"dtype=qint8 runs on the CPU only; accepted with device={self.device!r}: "
+                "float32, float16, bfloat16"
+            )
         if not 0.0 < self.threshold < 1.0:
             raise ConfigError(f"threshold={self.threshold!r}; accepted: a probability in (0, 1)")
         if self.threads is not None and self.threads < 1:
@@ -161,12 +167,20 @@ def score_questions(
     return yes - no
 
 
+def _is_bundled(folder: str | Path | None) -> bool:
+    return folder is None or Path(folder).expanduser().resolve() == BUNDLED_WEIGHTS.resolve()
+
+
 def default_views(folder: str | Path | None) -> int:
     """The ``views`` a folder is read with unless told: the bundled weights (``None``) as
     ``--detector vlm`` reads them, any other checkpoint one view."""
-    if folder is None or Path(folder).expanduser().resolve() == BUNDLED_WEIGHTS.resolve():
-        return BUNDLED_VIEWS
-    return 1
+    return BUNDLED_VIEWS if _is_bundled(folder) else 1
+
+
+def default_dtype(folder: str | Path | None) -> str:
+    """The ``dtype`` a folder is run in unless told: the bundled weights (``None``) as
+    ``--detector vlm`` runs them, any other checkpoint float32."""
+    return BUNDLED_DTYPE if _is_bundled(folder) else "float32"
 
 
 class Blip2Detector:
@@ -183,7 +197,8 @@ class Blip2Detector:
             )
         if self.options.threads is not None:
             torch.set_num_threads(self.options.threads)
-        self.dtype = getattr(torch, self.options.dtype)
+        quantized = self.options.dtype == "qint8"
+        self.dtype = torch.float32 if quantized else getattr(torch, self.options.dtype)  # of the pixels
         try:
             loaded = load_checkpoint(self.folder, self.dtype)
             self.model: Any = loaded[0]
@@ -194,6 +209,8 @@ class Blip2Detector:
                 "BLIP-2/InstructBLIP folder (config, weights, tokenizer, preprocessor)"
             ) from None
         self.model.to(self.options.device).eval()
+        if quantized:
+            self.model = quantize_linear_layers(self.model)
         self.instruct = is_question_conditioned(self.model)
         config = self.model.config
         if config.image_token_index is None:

@@ -15,6 +15,7 @@ Two defaults of transformers break training from scratch and are overridden: the
 from __future__ import annotations
 
 import json
+import warnings
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -244,6 +245,17 @@ def folder_model_type(folder: str | Path) -> str | None:
         raise ValueError("config.json holds no JSON object")
     model_type = config.get("model_type")
     return str(model_type) if model_type is not None else None
+
+
+def quantize_linear_layers(model: Any) -> Any:
+    """``model`` with its linear layers' weights in int8 and their inputs quantized per call
+    (torch's dynamic quantization, CPU only); the rest stays float32. For the 8-px model on one
+    thread 1.4x faster at the same accuracy within 0.1 point (docs/vlm.md)."""
+    import torch
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # torch 2.13 points eager-mode quantization at torchao
+        return torch.ao.quantization.quantize_dynamic(model, {torch.nn.Linear}, dtype=torch.qint8)  # type: ignore[no-untyped-call]
 
 
 def load_checkpoint(folder: str | Path, dtype: Any = None) -> tuple[Any, Any, Any, Any]:

@@ -1,0 +1,48 @@
+"""A scene description that can be true: each object in one place at a time.
+
+A detector answers each describable sentence on its own, so it can read "the red block is on the
+brown block" and "the red block is on the green block" both Yes, or a block both held and on the
+table. No world holds both, and a planner told both acts on the wrong one (Inner Monologue's rule
+planner unstacks a correctly placed block again at every step end). Of the sentences read true
+that place the same object (held, on something, in something), only the most probable is kept.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+from doremi_bt.detector import Verdict
+from doremi_bt.facts import parse_fact
+from doremi_bt.plan import Constraint
+
+LOCATING = ("holding", "on", "in")  # predicates whose first argument is where an object is
+
+
+def located_object(constraint: Constraint) -> str | None:
+    """The object whose place the sentence states ("red block" of "The red block is on the
+    table"), or None when it states none (a path, the robot standing, a negated fact)."""
+    fact = parse_fact(constraint.text)
+    if fact is None or fact.negated or fact.predicate not in LOCATING or not fact.args:
+        return None
+    return fact.args[0].lower()
+
+
+def consistent_scene(seen: Iterable[tuple[Constraint, Verdict]]) -> list[tuple[Constraint, bool]]:
+    """``(sentence, holds)`` per sentence, in order, with at most one place per object: among an
+    object's sentences read true, the one of highest probability holds and the rest are dropped
+    to False. Verdicts without a probability (an oracle's) are taken as they are: a detector that
+    gives none gives no way to choose."""
+    pairs = list(seen)
+    best: dict[str, tuple[float, int]] = {}
+    for index, (constraint, verdict) in enumerate(pairs):
+        subject = located_object(constraint)
+        if subject is None or not verdict.satisfied or verdict.probability is None:
+            continue
+        if subject not in best or verdict.probability > best[subject][0]:
+            best[subject] = (verdict.probability, index)
+    out = []
+    for index, (constraint, verdict) in enumerate(pairs):
+        subject = located_object(constraint)
+        kept = subject is None or verdict.probability is None or best.get(subject, (0.0, index))[1] == index
+        out.append((constraint, verdict.satisfied and kept))
+    return out

@@ -1,0 +1,58 @@
+"""Scene descriptions that can be true: one place per object, the likeliest of those read true."""
+
+from doremi_bt.detector import Verdict
+from doremi_bt.plan import Constraint
+from doremi_bt.replan import describe_scene
+from doremi_bt.scene import consistent_scene, located_object
+
+SENTENCES = [
+    "The robot is holding red block",
+    "The red block is on the brown block",
+    "The red block is on the green block",
+    "The red block is on the table",
+    "The green block is on the table",
+    "The brown block is on the table",
+    "There is no obstacle in front",
+]
+
+
+def _seen(*answers):
+    return [(Constraint(s), a if isinstance(a, Verdict) else Verdict(a >= 0.5, a)) for s, a in zip(SENTENCES, answers)]
+
+
+def test_of_an_objects_places_read_true_only_the_likeliest_holds():
+    seen = _seen(0.1, 0.99, 0.94, 0.3, 0.97, 0.6, 0.8)
+    assert [held for _, held in consistent_scene(seen)] == [False, True, False, False, True, True, True]
+    # held and on the table both read Yes: the likelier one stays, whichever comes first
+    seen = _seen(0.83, 0.0, 0.0, 0.84, 0.9, 0.9, 0.2)
+    assert [held for _, held in consistent_scene(seen)][:4] == [False, False, False, True]
+    seen = _seen(0.9, 0.0, 0.0, 0.6, 0.9, 0.9, 0.2)
+    assert [held for _, held in consistent_scene(seen)][:4] == [True, False, False, False]
+
+
+def test_answers_without_probabilities_and_sentences_that_place_nothing_pass_as_they_are():
+    oracle = _seen(*(Verdict(v) for v in (False, True, True, False, True, True, False)))
+    assert [held for _, held in consistent_scene(oracle)] == [False, True, True, False, True, True, False]
+    assert located_object(Constraint("There is no obstacle in front")) is None
+    assert located_object(Constraint("The robot is holding the box")) == "box"
+    assert located_object(Constraint("The Box is on the sofa")) == "box"
+
+
+class _Context:
+    def __init__(self, answers):
+        self.answers = answers
+
+    def scene_constraints(self):
+        return [Constraint(s) for s in SENTENCES]
+
+    def ask(self, constraints, source="detector", purpose="(scene)"):
+        return [Verdict(p >= 0.5, p) for p in self.answers]
+
+
+def test_the_scene_description_the_planner_reads_places_each_block_once():
+    feedback = describe_scene(_Context([0.1, 0.99, 0.94, 0.3, 0.97, 0.6, 0.8]), "detector")
+    assert feedback is not None and feedback.source == "Scene description"
+    assert feedback.text == (
+        "the red block is on the brown block, the green block is on the table, "
+        "the brown block is on the table, there is no obstacle in front"
+    )
