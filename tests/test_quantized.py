@@ -51,5 +51,5 @@ def test_the_bundled_weights_run_in_int8_unless_told_and_int8_is_cpu_only():
     assert make_bundled_detector("dtype=float32").inner.options.dtype == "float32"
     with pytest.raises(ConfigError, match="dtype=qint8 runs on the CPU only"):
         DetectorOptions.parse("device=cuda,dtype=qint8")
-    with pytest.raises(ConfigError, match="accepted:.*qint8"):
+    with pytest.raises(ConfigError, match=r"accepted:.*qint8"):
         DetectorOptions.parse("dtype=int4")

@@ -17,7 +17,10 @@ SENTENCES = [
 
 
 def _seen(*answers):
-    return [(Constraint(s), a if isinstance(a, Verdict) else Verdict(a >= 0.5, a)) for s, a in zip(SENTENCES, answers)]
+    return [
+        (Constraint(s), a if isinstance(a, Verdict) else Verdict(a >= 0.5, a))
+        for s, a in zip(SENTENCES, answers, strict=True)
+    ]
 
 
 def test_of_an_objects_places_read_true_only_the_likeliest_holds():
