@@ -19,7 +19,13 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 from doremi_bt.errors import ConfigError, DetectorError
 from doremi_bt.vlm.dataset import SceneSet
 from doremi_bt.vlm.detector import BUNDLED_WEIGHTS
-from doremi_bt.vlm.evaluate import has_block_on, model_probabilities, prepare_evaluation, upper_block_slot
+from doremi_bt.vlm.evaluate import (
+    EVAL_DTYPES,
+    has_block_on,
+    model_probabilities,
+    prepare_evaluation,
+    upper_block_slot,
+)
 
 PIXEL_BINS = (0, 20, 30, 40, 60)  # lower edges of the bins of X's visible pixels
 
@@ -53,11 +59,10 @@ def main() -> int:
     parser.add_argument("--views", type=int, default=None, help="1 or 2 (default: as detector eval)")
     parser.add_argument("--threshold", type=float, default=0.5)
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--dtype", choices=EVAL_DTYPES, default=None, help="default: as detector eval")
     args = parser.parse_args()
     try:
-        from doremi_bt.vlm.model import load_checkpoint
-
-        folder, views = prepare_evaluation(args.model, args.views, args.threads, args.threshold)
+        setup = prepare_evaluation(args.model, args.views, args.threads, args.threshold, args.dtype)
         scenes = SceneSet.load_many(args.scenes)
         if not any(
             q.label and upper_block_slot(scenes, q.scene, q.text) is not None for q in scenes.questions
@@ -66,16 +71,16 @@ def main() -> int:
                 f"{args.scenes!r} asks of no stacked block pair ('X on Y', both blocks); accepted: an arm "
                 "scene set (doremi-bt detector dataset)"
             )
-        model, tokenizer, processor, qformer_tokenizer = load_checkpoint(folder)
+        model, tokenizer, processor, qformer_tokenizer = setup.load()
     except (ConfigError, DetectorError) as error:
         print(f"bench_pair_visibility: error: {error}", file=sys.stderr)
         return 2
     probabilities = np.array(
         model_probabilities(
-            model, tokenizer, processor, scenes, views=views, qformer_tokenizer=qformer_tokenizer
+            model, tokenizer, processor, scenes, views=setup.views, qformer_tokenizer=qformer_tokenizer
         )
     )
-    print(f"{args.model} on {args.scenes} ({views} view(s), threshold {args.threshold})")
+    print(f"{args.model} on {args.scenes} ({setup.views} view(s), {setup.dtype}, threshold {args.threshold})")
     print("\n".join(recall_rows(scenes, probabilities, args.threshold)))
     return 0
 

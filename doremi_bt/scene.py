@@ -33,16 +33,15 @@ def consistent_scene(seen: Iterable[tuple[Constraint, Verdict]]) -> list[tuple[C
     to False. Verdicts without a probability (an oracle's) are taken as they are: a detector that
     gives none gives no way to choose."""
     pairs = list(seen)
-    best: dict[str, tuple[float, int]] = {}
+    places: dict[str, list[int]] = {}  # object -> indices of its places read true, with a probability
     for index, (constraint, verdict) in enumerate(pairs):
         subject = located_object(constraint)
-        if subject is None or not verdict.satisfied or verdict.probability is None:
-            continue
-        if subject not in best or verdict.probability > best[subject][0]:
-            best[subject] = (verdict.probability, index)
-    out = []
-    for index, (constraint, verdict) in enumerate(pairs):
-        subject = located_object(constraint)
-        kept = subject is None or verdict.probability is None or best.get(subject, (0.0, index))[1] == index
-        out.append((constraint, verdict.satisfied and kept))
-    return out
+        if subject is not None and verdict.satisfied and verdict.probability is not None:
+            places.setdefault(subject, []).append(index)
+    dropped: set[int] = set()
+    for indices in places.values():
+        likeliest = max(indices, key=lambda i: pairs[i][1].probability or 0.0)  # the first of a tie
+        dropped.update(i for i in indices if i != likeliest)
+    return [
+        (constraint, verdict.satisfied and i not in dropped) for i, (constraint, verdict) in enumerate(pairs)
+    ]

@@ -18,13 +18,13 @@ from typing import Any
 from doremi_bt.errors import ConfigError, DetectorError
 from doremi_bt.vlm.detector import (
     BUNDLED_CONFIRM,
-    BUNDLED_DTYPE,
     BUNDLED_RELEASE,
-    BUNDLED_VIEWS,
     BUNDLED_WEIGHTS,
     Blip2Detector,
     DetectorOptions,
     ThresholdedDetector,
+    default_dtype,
+    default_views,
     knows_the_task,
     load_detector,
 )
@@ -93,10 +93,10 @@ def make_bundled_detector(argument: str, *, task: Any = None, world: Any = None,
         options = replace(options, threads=1)
     if "confirm=" not in rest:
         options = replace(options, confirm=BUNDLED_CONFIRM)
-    if "views=" not in rest and folder == BUNDLED_WEIGHTS:  # the shifts were chosen on the arm's frames
-        options = replace(options, views=BUNDLED_VIEWS)
-    if "dtype=" not in rest and options.device == "cpu" and folder == BUNDLED_WEIGHTS:
-        options = replace(options, dtype=BUNDLED_DTYPE)  # int8 runs on the CPU only
+    if "views=" not in rest:  # the arm's: the shifts were chosen on its frames
+        options = replace(options, views=default_views(folder))
+    if "dtype=" not in rest and options.device == "cpu":  # int8 runs on the CPU only
+        options = replace(options, dtype=default_dtype(folder))
     if "release=" not in rest and folder == BUNDLED_WEIGHTS:  # measured in the arm's loop only
         options = replace(options, release=min(BUNDLED_RELEASE, options.threshold))
     if not (folder / "config.json").is_file():

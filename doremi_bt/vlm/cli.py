@@ -12,6 +12,7 @@ from dataclasses import fields
 from typing import Any
 
 from doremi_bt.vlm.dataset import DEFAULT_IMAGE_SIZE_PX
+from doremi_bt.vlm.evaluate import EVAL_DTYPES
 from doremi_bt.vlm.train_config import TrainConfig  # no torch: it is imported when training starts
 
 DEFAULT_TRAIN_SET = "out/vlm/train.npz"  # doremi-bt detector dataset writes here by default
@@ -117,7 +118,7 @@ def add_commands(subparsers: Any) -> None:
     evaluate.add_argument("--threads", type=int, default=1)
     evaluate.add_argument(
         "--dtype",
-        choices=("float32", "qint8"),
+        choices=EVAL_DTYPES,
         default=None,
         help="qint8: int8 linear layers, as the detector option (default: qint8 for the bundled "
         "weights, as --detector vlm; else float32)",
@@ -223,19 +224,17 @@ def _model_dir(argument: str | None) -> str:
 
 def _eval(args: argparse.Namespace) -> int:
     from doremi_bt.vlm.dataset import SceneSet
-    from doremi_bt.vlm.detector import default_dtype
     from doremi_bt.vlm.evaluate import evaluate_model, paper_rows, prepare_evaluation
-    from doremi_bt.vlm.model import load_checkpoint, quantize_linear_layers
 
-    folder, views = prepare_evaluation(_model_dir(args.model), args.views, args.threads, args.threshold)
+    setup = prepare_evaluation(_model_dir(args.model), args.views, args.threads, args.threshold, args.dtype)
     scenes = SceneSet.load_many(args.scenes)
-    model, tokenizer, processor, qformer_tokenizer = load_checkpoint(folder)
-    dtype = args.dtype or default_dtype(folder)
-    if dtype == "qint8":
-        model = quantize_linear_layers(model)
-    result = evaluate_model(model, tokenizer, processor, scenes, args.threshold, views, qformer_tokenizer)
+    model, tokenizer, processor, qformer_tokenizer = setup.load()
+    result = evaluate_model(
+        model, tokenizer, processor, scenes, args.threshold, setup.views, qformer_tokenizer
+    )
     print(
-        f"{folder} on {args.scenes} (threshold {args.threshold}, views {views}, {dtype}); "
+        f"{setup.folder} on {args.scenes} (threshold {args.threshold}, views {setup.views}, "
+        f"{setup.dtype}); "
         "positive = the constraint holds"
     )
     print(result.table())

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from doremi_bt.detector import PAPER_CONFUSION
+from doremi_bt.errors import ConfigError
 from doremi_bt.facts import parse_fact
 from doremi_bt.vlm.colours import NAMED_COLOURS, UNSEEN_COLOURS, colour_rgb
 from doremi_bt.vlm.dataset import COLORS, HELDOUT_ON_PAIRS, SUPPORT_CLASSES, SceneSet
@@ -208,21 +209,51 @@ def model_probabilities(
     return out.tolist()
 
 
+EVAL_DTYPES = ("float32", "qint8")  # what an evaluation loads a checkpoint in
+
+
+@dataclass(frozen=True)
+class EvaluationSetup:
+    """A checked checkpoint folder and how to read it: ``views`` and ``dtype`` as the detector's
+    options of those names."""
+
+    folder: Path
+    views: int
+    dtype: str
+
+    def load(self) -> tuple[Any, Any, Any, Any]:
+        """``(model, tokenizer, image_processor, qformer_tokenizer)``, in ``dtype``."""
+        from doremi_bt.vlm.model import load_checkpoint, quantize_linear_layers
+
+        model, tokenizer, processor, qformer_tokenizer = load_checkpoint(self.folder)
+        if self.dtype == "qint8":
+            model = quantize_linear_layers(model)
+        return model, tokenizer, processor, qformer_tokenizer
+
+
 def prepare_evaluation(
-    folder: str | Path, views: int | None, threads: int, threshold: float = 0.5
-) -> tuple[Path, int]:
+    folder: str | Path,
+    views: int | None,
+    threads: int,
+    threshold: float = 0.5,
+    dtype: str | None = None,
+) -> EvaluationSetup:
     """The checks ``detector eval`` (and the benches beside it) make before anything loads: the
-    options as the detector checks them, the folder a checkpoint; ``views`` None is the folder's
-    default. Sets torch's threads; returns the folder and the views to read it with."""
+    options as the detector checks them, the folder a checkpoint; ``views`` and ``dtype`` None are
+    the folder's defaults (the bundled weights as ``--detector vlm`` reads them). Sets torch's
+    threads."""
     import torch
 
-    from doremi_bt.vlm.detector import DetectorOptions, check_model_folder, default_views
+    from doremi_bt.vlm.detector import DetectorOptions, check_model_folder, default_dtype, default_views
 
     views = views if views is not None else default_views(folder)
-    DetectorOptions(views=views, threshold=threshold, threads=threads)
+    dtype = dtype if dtype is not None else default_dtype(folder)
+    if dtype not in EVAL_DTYPES:
+        raise ConfigError(f"dtype {dtype!r} for an evaluation; accepted: {', '.join(EVAL_DTYPES)}")
+    DetectorOptions(views=views, threshold=threshold, threads=threads, dtype=dtype)
     checked = check_model_folder(folder)
     torch.set_num_threads(threads)
-    return checked, views
+    return EvaluationSetup(checked, views, dtype)
 
 
 def evaluate_model(
