@@ -9,7 +9,7 @@ from doremi_bt.clock import TIME_EPSILON_S
 from doremi_bt.context import ArrivalClock
 from doremi_bt.plan import Constraint
 from doremi_bt.replan import ContextNode
-from doremi_bt.skill import SkillLeaf, expected_after
+from doremi_bt.skill import SkillLeaf, expected_after, taken_as_holding
 
 
 class SuccessCheck(ContextNode):
@@ -45,7 +45,11 @@ class SuccessCheck(ContextNode):
     def _decide(self, context: ArrivalClock) -> tuple[float, Status, str]:
         constraints = expected_after(self.constraints, self.skill)
         verdicts = context.ask(constraints, self.source, self.name)
-        failed = [c.text for c, v in zip(constraints, verdicts, strict=True) if not v.satisfied]
+        failed = [
+            c.text
+            for c, v in zip(constraints, verdicts, strict=True)
+            if not taken_as_holding(c, v, self.skill)
+        ]
         if failed:
             return context.arrives_s, Status.FAILURE, "not satisfied: " + ", ".join(failed)
         return context.arrives_s, Status.SUCCESS, "satisfied"

@@ -24,7 +24,7 @@ from doremi_bt.feedback import (
 )
 from doremi_bt.plan import Constraint, Feedback
 from doremi_bt.scene import consistent_scene
-from doremi_bt.skill import SkillLeaf, expected_after
+from doremi_bt.skill import SkillLeaf, expected_after, taken_as_holding
 
 
 class ContextNode(py_trees.behaviour.Behaviour):  # type: ignore[misc]
@@ -156,7 +156,9 @@ class ReplanAfterStep(ContextNode):
         # constraint, those the skill ended on purpose too (a place: whether the hold is gone).
         expected = expected_after(self.constraints, self.skill)
         verdicts = context.ask(self.constraints, self.source, self.name)
-        checked = [(c, v.satisfied) for c, v in zip(self.constraints, verdicts, strict=True)]
+        checked = [
+            (c, taken_as_holding(c, v, self.skill)) for c, v in zip(self.constraints, verdicts, strict=True)
+        ]
         feedback = [f for f in (success_check_feedback(checked),) if f is not None]
         scene = describe_scene(context, self.source)
         if scene is not None:

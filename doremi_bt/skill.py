@@ -22,6 +22,7 @@ from py_trees.common import Status
 
 from doremi_bt.clock import Clock
 from doremi_bt.context import RunContext
+from doremi_bt.detector import Verdict
 from doremi_bt.errors import DoremiError, UnknownNameError, WorldError
 from doremi_bt.facts import Fact, parse_fact
 from doremi_bt.plan import ActionTemplate, Constraint, Step
@@ -124,6 +125,18 @@ def expected_after(constraints: tuple[Constraint, ...], skill: SkillLeaf | None)
         return constraints
     ended = skill.ended_facts()
     return tuple(c for c in constraints if parse_fact(c.text) not in ended)
+
+
+def taken_as_holding(constraint: Constraint, verdict: Verdict, skill: SkillLeaf | None) -> bool:
+    """A step-end check's judgement of one constraint: a Yes, or a hedged No about a constraint
+    the skill neither set out to achieve nor ended (the plan stated it held throughout;
+    docs/detectors.md "Hedged answers"), as the constraint conditions judge an established one."""
+    if verdict.satisfied:
+        return True
+    if not verdict.hedged or skill is None:
+        return verdict.hedged
+    fact = parse_fact(constraint.text)
+    return fact not in skill.achieves() and fact not in skill.ended_facts()
 
 
 def template_slots(template: str) -> tuple[str, ...]:

@@ -63,6 +63,32 @@ def test_the_replan_hears_a_hedged_no_about_an_established_constraint_as_holding
     assert violation["latest"]["the brown block is on the table"] is True
 
 
+def test_step_end_checks_judge_hedged_nos_as_the_conditions_do(ticks):
+    from doremi_bt.plan import Constraint
+    from doremi_bt.skill import taken_as_holding
+    from doremi_bt.symbolic import SymbolicPlace
+
+    place = SymbolicPlace("red block", "brown block")
+    place.acted = True  # released: it achieved "red on brown" and ended "holding red"
+    stated, achieved, ended = (
+        Constraint("the brown block is on the table"),
+        Constraint("the red block is on the brown block"),
+        Constraint("The robot is holding red block"),
+    )
+    assert taken_as_holding(stated, UNSURE, place) and not taken_as_holding(stated, SURE_NO, place)
+    assert not taken_as_holding(achieved, UNSURE, place) and not taken_as_holding(ended, UNSURE, place)
+    # In the trees: IM's step-end replan and the retry strategy's success check, both unsure of the
+    # brown block on the table at every step end, succeed without a recovery.
+    for strategy in ("inner-monologue", "retry"):
+        episode = make_symbolic_episode(
+            TWO_STEPS,
+            strategy=strategy,
+            detector=ScriptedDetector({"the brown block is on the table": [UNSURE] * 99}),
+        )
+        ticks(episode, 120)
+        assert episode.success and episode.recoveries == 0, strategy
+
+
 def test_hedged_verdicts_and_the_release_option():
     from doremi_bt.vlm.detector import DetectorOptions, ThresholdedDetector
 
