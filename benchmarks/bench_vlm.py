@@ -2,7 +2,8 @@
 
 The frame is rendered once (rendering is the world's cost, not the detector's); each repeat runs
 the detector's whole path — image preprocessing, one vision pass, one batched language-model pass,
-Yes/No scoring. Run: .venv/bin/python benchmarks/bench_vlm.py [--model DIR] [--threads 1] [--views 2]
+Yes/No scoring. Run:
+.venv/bin/python benchmarks/bench_vlm.py [--model DIR] [--threads 1] [--views 2] [--traced 0]
 
 This machine's speed varies about 3x from day to day, so the same run also times a fixed torch
 workload (``reference_ms``: 24 float32 256 x 256 matrix products on the same threads) and prints the
@@ -70,11 +71,20 @@ def main() -> None:
     parser.add_argument(
         "--views", type=int, default=None, help="default: as --detector vlm for the bundled weights, else 1"
     )
+    parser.add_argument(
+        "--traced",
+        type=int,
+        default=None,
+        choices=(0, 1),
+        help="1: the traced graphs (the default on the CPU), 0: the eager transformers modules",
+    )
     args = parser.parse_args()
 
     views = args.views if args.views is not None else default_views(args.model)
     dtype = args.dtype or default_dtype(args.model)
-    detector = Blip2Detector(args.model, DetectorOptions(threads=args.threads, views=views, dtype=dtype))
+    detector = Blip2Detector(
+        args.model, DetectorOptions(threads=args.threads, views=views, dtype=dtype, traced=args.traced)
+    )
     with ArmWorld(ArmWorldConfig(camera_size_px=args.camera_size_px)) as world:
         world.reset(np.random.default_rng(0))
         frame = world.render_rgb()
@@ -89,12 +99,14 @@ def main() -> None:
         if i % 10 == 0:
             reference.append(reference_ms(3))
     times_ms.sort()
+    path = "traced" if detector.traced is not None else "eager"
     reference_median = statistics.median(reference)
     median = statistics.median(times_ms)
     p90 = times_ms[int(0.9 * len(times_ms)) - 1]
     print(
         f"{args.model}: batch of {len(CONSTRAINTS)} constraints on a {args.camera_size_px} px frame, "
-        f"{args.threads} thread(s), {views} view(s), {dtype}: median {median:.2f} ms, p90 {p90:.2f} ms, "
+        f"{args.threads} thread(s), {views} view(s), {dtype}, {path}: "
+        f"median {median:.2f} ms, p90 {p90:.2f} ms, "
         f"min {times_ms[0]:.2f} ms "
         f"over {args.repeats} calls "
         f"(target <= {TARGET_MS:.0f} ms: {'met' if median <= TARGET_MS else 'missed'})"

@@ -75,11 +75,11 @@ def _with_adapter(folder: Path, options: DetectorOptions, task: str) -> Blip2Det
         quantized = options.dtype == "qint8"  # merged in float32, then quantized
         detector = Blip2Detector(folder, replace(options, dtype="float32") if quantized else options)
         adapted = PeftModel.from_pretrained(detector.model, str(folder / ADAPTERS / task))
-        detector.model = adapted.merge_and_unload()
-        detector.model.eval()
+        merged = adapted.merge_and_unload().eval()
         if quantized:
-            detector.model = quantize_linear_layers(detector.model)
+            merged = quantize_linear_layers(merged)
             detector.options = options
+        detector.swap_model(merged)
         _MERGED[key] = detector
     return _MERGED[key]
 

@@ -12,6 +12,7 @@ No, summed over the tokenizer's spellings of each); nothing is generated.
 from __future__ import annotations
 
 import json
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,6 +26,7 @@ from doremi_bt.vlm.image_features import features_of_views, is_question_conditio
 from doremi_bt.vlm.model import load_checkpoint, quantize_linear_layers
 from doremi_bt.vlm.pixels import VIEW_OFFSETS_PX, frames_to_pixel_values, shifted_views
 from doremi_bt.vlm.prompt import answer_token_ids, encode_questions, question_for
+from doremi_bt.vlm.traced import TracedScoring, TracingUnavailable, can_trace
 
 BUNDLED_WEIGHTS = Path(__file__).parent / "weights"
 DTYPES = ("float32", "float16", "bfloat16", "qint8")  # qint8: int8 linear layers on CPU
@@ -35,7 +37,7 @@ BUNDLED_VIEWS = 2  # --detector vlm: +0.6-1.3 points on the seed-19 sets for 1.4
 BUNDLED_DTYPE = "qint8"  # --detector vlm: int8 linear layers, 1.4x faster, within 0.15 points
 BUNDLED_RELEASE = 0.15  # --detector vlm (arm): a No above p 0.15 is hedged (docs/detectors.md)
 VIEW_CHOICES = (1, len(VIEW_OFFSETS_PX))
-OPTION_NAMES = ("device", "dtype", "threshold", "release", "threads", "confirm", "views")
+OPTION_NAMES = ("device", "dtype", "threshold", "release", "threads", "confirm", "views", "traced")
 
 
 @dataclass(frozen=True)
@@ -54,6 +56,9 @@ class DetectorOptions:
     # A No above this probability is hedged: it does not overturn a constraint already seen
     # holding (None: every No counts, the paper; must not exceed the threshold).
     release: float | None = None
+    # Replay the scoring path as traced TorchScript graphs (doremi_bt/vlm/traced.py): None does
+    # where it can (BLIP-2, decoder-only, CPU), 0 never, 1 insists.
+    traced: int | None = None
 
     def __post_init__(self) -> None:
         if self.dtype not in DTYPES:
@@ -73,6 +78,12 @@ class DetectorOptions:
             raise ConfigError(f"confirm={self.confirm!r}; accepted: an integer >= 1")
         if self.views not in VIEW_CHOICES:
             raise ConfigError(f"views={self.views!r}; accepted: {' or '.join(map(str, VIEW_CHOICES))}")
+        if self.traced not in (None, 0, 1):
+            raise ConfigError(f"traced={self.traced!r}; accepted: 0 or 1")
+        if self.traced == 1 and self.device != "cpu":
+            raise ConfigError(
+                f"traced=1 runs on the CPU only; accepted with device={self.device!r}: traced=0"
+            )
         if self.release is not None and not 0.0 < self.release <= self.threshold:
             raise ConfigError(
                 f"release={self.release!r}; accepted: a probability in (0, threshold={self.threshold}]"
@@ -88,7 +99,7 @@ class DetectorOptions:
             if not sep or key not in OPTION_NAMES:
                 raise ConfigError(
                     f"detector option {part!r}; accepted: device=cpu|cuda[:N], dtype={'|'.join(DTYPES)}, "
-                    "threshold=P, release=P, threads=N, confirm=N, views=1|2"
+                    "threshold=P, release=P, threads=N, confirm=N, views=1|2, traced=0|1"
                 )
             try:
                 text_valued = key in ("device", "dtype")
@@ -225,6 +236,41 @@ class Blip2Detector:
         self.yes_ids, self.no_ids = answer_token_ids(self.tokenizer)
         # A step asks the same questions every tick: encode each set once (0.5 ms a call on CPU).
         self._encoded: dict[tuple[str, ...], tuple[Any, Any]] = {}
+        self.traced = self._traced_scoring()
+
+    def swap_model(self, model: Any) -> None:
+        """Run ``model``, the checkpoint changed in memory (an adapter merged in): its own graphs."""
+        self.model = model
+        self.traced = self._traced_scoring()
+
+    def _traced_scoring(self) -> TracedScoring | None:
+        """The traced path where it serves (``traced`` unset) or is asked for (``traced=1``)."""
+        if self.options.traced == 0:
+            return None
+        if not can_trace(self.model, self.options.device):
+            if self.options.traced == 1:
+                raise DetectorError(
+                    f"traced=1: {str(self.folder)!r} is not a BLIP-2 with a decoder-only language model "
+                    "run on the CPU, which is what the traced path serves; accepted here: traced=0"
+                )
+            return None
+        return TracedScoring(self.model, self.options.views, self._score)
+
+    def _give_up_tracing(self, error: TracingUnavailable) -> None:
+        if self.options.traced == 1:
+            raise DetectorError(
+                f"traced=1, but torch.jit cannot trace {str(self.folder)!r}: {error}; accepted here: traced=0"
+            ) from None
+        warnings.warn(
+            f"{str(self.folder)!r}: torch.jit cannot trace the scoring ({error}); it runs eager from now on "
+            "(the same answers, slower; traced=0 says so up front)",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+        self.traced = None
+
+    def _score(self, model: Any, features: Any, index: Any, input_ids: Any, attention_mask: Any) -> Any:
+        return score_questions(model, features, index, input_ids, attention_mask, self.yes_ids, self.no_ids)
 
     def pixel_values(self, images: Sequence[np.ndarray]) -> Any:
         for image in images:
@@ -279,6 +325,13 @@ class Blip2Detector:
         pixels = shifted_views(self.pixel_values([image]), self.options.views)
         device = self.options.device
         ids, mask = self._encode(tuple(questions))
+        if self.traced is not None and not self.traced.hooked():
+            try:
+                with torch.inference_mode():
+                    log_odds = self.traced.log_odds(pixels, ids, mask)
+                return [float(p) for p in torch.sigmoid(log_odds)]
+            except TracingUnavailable as error:
+                self._give_up_tracing(error)
         with torch.inference_mode():
             index = torch.zeros(len(questions), dtype=torch.long, device=device)
             asked = None

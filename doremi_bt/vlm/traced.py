@@ -1,0 +1,170 @@
+"""The detector's scoring path replayed as TorchScript graphs on the CPU.
+
+A call of the bundled model is a few hundred small tensor operations; on one CPU thread, Python's
+dispatch of each through the transformers modules costs about a third of the call. Here the two
+halves of the path — pixels of the views to the averaged image tokens, and image tokens with the
+question rows to Yes-minus-No log-odds — are recorded once per input shape with
+``torch.jit.trace``, frozen and replayed: the same operations on the same weights, so the same
+answers (tests/test_traced.py compares them with the eager path).
+
+A trace holds the shapes it was recorded with, so the question rows are padded to a power of two
+(at least ``MIN_ROWS``), extra rows repeating the last (which leaves every tensor's range, and so
+the int8 layers' dynamic scales, as they were) and dropped after; the width is left as it is
+(more padding would change those scales, and the int8 answers with them).
+
+Each detector keeps its own graphs (the spec-built detectors are loaded once per process,
+``load_detector``, so an episode loop traces each shape once). A graph holds the weights as they
+were when it was traced and runs no module hooks: with a forward hook registered on the model
+the call goes the eager way, and a model changed in place needs ``TracedScoring.forget()``.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Callable, Sequence
+from typing import Any
+
+MIN_ROWS = 4  # question rows are padded to a power of two, at least this many
+MAX_GRAPHS = 64  # kept per detector; past this the oldest go
+
+
+class TracingUnavailable(RuntimeError):
+    """``torch.jit`` could not trace this model (deprecated upstream since torch 2.10; the pinned
+    torch 2.13 has it): the caller runs the eager modules instead."""
+
+
+def padded_rows(rows: int) -> int:
+    size = MIN_ROWS
+    while size < rows:
+        size *= 2
+    return size
+
+
+def can_trace(model: Any, device: str) -> bool:
+    """Whether the traced path serves this model: a BLIP-2 with a decoder-only language model on
+    the CPU (InstructBLIP's Q-Former reads the question; encoder-decoder models are not traced)."""
+    config = model.config
+    return (
+        device == "cpu"
+        and str(getattr(config, "model_type", "")) == "blip-2"
+        and not bool(getattr(config, "is_encoder_decoder", False))
+    )
+
+
+class _ImageTokens:
+    """Pixels of ``views`` shifted copies of one frame -> the averaged language-model inputs."""
+
+    def __init__(self, model: Any, views: int) -> None:
+        self.model = model
+        self.views = views
+
+    def __call__(self, pixel_values: Any) -> Any:
+        tokens = self.model.get_image_features(pixel_values=pixel_values, return_dict=True).pooler_output
+        return tokens.view(self.views, tokens.shape[0] // self.views, *tokens.shape[1:]).mean(0)
+
+
+class _LogOdds:
+    """Image tokens of one frame and its question rows -> Yes-minus-No log-odds per row."""
+
+    def __init__(self, model: Any, score: Callable[..., Any]) -> None:
+        self.model = model
+        self.score = score
+
+    def __call__(self, tokens: Any, input_ids: Any, attention_mask: Any) -> Any:
+        import torch
+        from transformers.models.blip_2.modeling_blip_2 import BaseModelOutputWithVisionQformerOutputs
+
+        features = BaseModelOutputWithVisionQformerOutputs(
+            pooler_output=tokens, vision_outputs=None, qformer_outputs=None
+        )
+        index = torch.zeros(input_ids.shape[0], dtype=torch.long)
+        return self.score(self.model, features, index, input_ids, attention_mask)
+
+
+def _as_module(function: Callable[..., Any], model: Any) -> Any:
+    """The callable as the ``torch.nn.Module`` that ``torch.jit.trace`` takes."""
+    import torch
+
+    class Traceable(torch.nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.model = model  # registered, so freezing folds its weights into the graph
+
+        def forward(self, *inputs: Any) -> Any:
+            return function(*inputs)
+
+    return Traceable().eval()
+
+
+class TracedScoring:
+    """``log_odds(pixel_values, input_ids, attention_mask)`` for one frame's views and its
+    question rows, through graphs traced on first use of each shape."""
+
+    def __init__(self, model: Any, views: int, score: Callable[..., Any]) -> None:
+        self.model = model
+        self._modules = list(model.modules())  # walked once: the hook check runs every call
+        self._graphs: dict[tuple[Any, ...], Any] = {}
+        self._image = _ImageTokens(model, views)
+        self._log_odds = _LogOdds(model, score)
+
+    def log_odds(self, pixel_values: Any, input_ids: Any, attention_mask: Any) -> Any:
+        import torch
+
+        tokens = self._run("image", self._image, (pixel_values,))
+        rows = input_ids.shape[0]
+        ids, mask = input_ids, attention_mask
+        extra = padded_rows(rows) - rows
+        if extra:
+            ids = torch.cat([ids, ids[-1:].expand(extra, -1)])
+            mask = torch.cat([mask, mask[-1:].expand(extra, -1)])
+        return self._run("log-odds", self._log_odds, (tokens, ids, mask))[:rows]
+
+    def _run(self, part: str, function: Callable[..., Any], inputs: Sequence[Any]) -> Any:
+
+        key = (part, *(tuple(x.shape) for x in inputs))
+        graph = self._graphs.get(key)
+        if graph is None:
+            from transformers.utils import logging as transformers_logging
+
+            verbosity = transformers_logging.get_verbosity()
+            transformers_logging.set_verbosity_error()  # type: ignore[no-untyped-call]  # notes the tracer sets off
+            try:
+                graph = self._trace(function, inputs)
+            finally:
+                transformers_logging.set_verbosity(verbosity)
+            if len(self._graphs) >= MAX_GRAPHS:
+                del self._graphs[next(iter(self._graphs))]
+            self._graphs[key] = graph
+        return graph(*inputs)
+
+    def hooked(self) -> bool:
+        """Whether a forward hook is registered on the model, one of its modules, or globally: a
+        traced graph would not run it, so the call must go the eager way."""
+        from torch.nn.modules import module as torch_module
+
+        if torch_module._global_forward_hooks or torch_module._global_forward_pre_hooks:
+            return True
+        return any(m._forward_hooks or m._forward_pre_hooks for m in self._modules)
+
+    def forget(self) -> None:
+        """Drop the traced graphs (after the model's weights were changed in place)."""
+        self._graphs.clear()
+
+    @property
+    def graph_count(self) -> int:
+        return len(self._graphs)
+
+    def _trace(self, function: Callable[..., Any], inputs: Sequence[Any]) -> Any:
+        import torch
+
+        with warnings.catch_warnings():
+            # The tracer warns where transformers reads a shape as a Python number (each graph is
+            # only replayed on inputs of the shape it was traced with), and transformers where the
+            # tracer reads its deprecated attributes.
+            warnings.simplefilter("ignore")
+            module = _as_module(function, self.model)
+            try:
+                traced = torch.jit.trace(module, tuple(inputs), check_trace=False)  # type: ignore[no-untyped-call]
+                return torch.jit.freeze(traced)
+            except (AttributeError, RuntimeError, TypeError) as error:
+                raise TracingUnavailable(f"{type(error).__name__}: {str(error).splitlines()[0]}") from None
