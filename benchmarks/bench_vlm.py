@@ -30,6 +30,7 @@ from doremi_bt.vlm.detector import (
     default_dtype,
     default_views,
 )
+from doremi_bt.vlm.traced import TRACE_AFTER_USES
 from robots.arm_world import CAMERA_SIZE_PX, ArmWorld, ArmWorldConfig
 
 CONSTRAINTS = (
@@ -76,7 +77,7 @@ def main() -> None:
         type=int,
         default=None,
         choices=(0, 1),
-        help="1: the traced graphs (the default on the CPU), 0: the eager transformers modules",
+        help="1: trace at once; 0: the eager transformers modules; default: traced after the warm-up",
     )
     args = parser.parse_args()
 
@@ -88,7 +89,9 @@ def main() -> None:
     with ArmWorld(ArmWorldConfig(camera_size_px=args.camera_size_px)) as world:
         world.reset(np.random.default_rng(0))
         frame = world.render_rgb()
-    for _ in range(10):  # warm-up
+    # Warm-up: past the uses after which the default traces a shape, so the figure is the
+    # steady state a loop reaches (a single episode's first calls run eager).
+    for _ in range(TRACE_AFTER_USES + 10):
         detector.detect(frame, CONSTRAINTS)
     times_ms = []
     reference = []
@@ -99,7 +102,7 @@ def main() -> None:
         if i % 10 == 0:
             reference.append(reference_ms(3))
     times_ms.sort()
-    path = "traced" if detector.traced is not None else "eager"
+    path = "traced" if detector.traced is not None and detector.traced.graph_count else "eager"
     reference_median = statistics.median(reference)
     median = statistics.median(times_ms)
     p90 = times_ms[int(0.9 * len(times_ms)) - 1]

@@ -32,13 +32,25 @@ def frames():
 
 @pytest.mark.parametrize(("dtype", "views"), [("qint8", 2), ("float32", 1)])
 def test_traced_answers_equal_the_eager_answers_for_every_batch_size(frames, dtype, views):
-    fast = Blip2Detector(BUNDLED_WEIGHTS, DetectorOptions(threads=1, views=views, dtype=dtype))
+    fast = Blip2Detector(BUNDLED_WEIGHTS, DetectorOptions(threads=1, views=views, dtype=dtype, traced=1))
     eager = Blip2Detector(BUNDLED_WEIGHTS, DetectorOptions(threads=1, views=views, dtype=dtype, traced=0))
     assert fast.traced is not None and eager.traced is None
     for frame, count in itertools.product(frames, (1, 3, 5, 9, len(QUESTIONS))):
         # 1..25 rows of several widths: padded to 4, 4, 8, 16 and 32 rows, the padding dropped again
         asked = QUESTIONS[:count] if count % 2 else QUESTIONS[-count:]
         assert np.allclose(fast.probabilities(frame, asked), eager.probabilities(frame, asked), atol=1e-6)
+    assert fast.traced.graph_count == 1 + 4  # the image tokens; 4, 8, 16 and 32 rows (one width here)
+
+
+def test_by_default_a_shape_is_traced_once_it_has_been_used_often_enough(frames):
+    detector = Blip2Detector(BUNDLED_WEIGHTS, DetectorOptions(threads=1, views=2, dtype="qint8"))
+    assert detector.traced.trace_after == traced.TRACE_AFTER_USES > 0
+    detector.traced.trace_after = 3  # as 200 would, sooner
+    answers = [detector.probabilities(frames[0], QUESTIONS[:3]) for _ in range(3)]
+    assert detector.traced.graph_count == 0  # a single episode's few calls trace nothing
+    answers.append(detector.probabilities(frames[0], QUESTIONS[:3]))
+    assert detector.traced.graph_count == 2  # the image tokens, and 3 rows padded to 4
+    assert all(a == answers[0] for a in answers)
 
 
 def test_rows_are_padded_to_a_few_shapes():
@@ -48,7 +60,7 @@ def test_rows_are_padded_to_a_few_shapes():
 def test_a_detector_traces_each_shape_once_and_the_spec_loader_keeps_it(frames):
     from doremi_bt.vlm.detector import load_detector
 
-    options = DetectorOptions(threads=1, views=2, dtype="qint8")
+    options = DetectorOptions(threads=1, views=2, dtype="qint8", traced=1)
     first = load_detector(BUNDLED_WEIGHTS, options)
     assert first.traced is not None
     first.traced.forget()
@@ -62,7 +74,7 @@ def test_a_detector_traces_each_shape_once_and_the_spec_loader_keeps_it(frames):
 def test_a_forward_hook_is_run_the_eager_way(frames):
     import torch
 
-    detector = Blip2Detector(BUNDLED_WEIGHTS, DetectorOptions(threads=1, views=2, dtype="qint8"))
+    detector = Blip2Detector(BUNDLED_WEIGHTS, DetectorOptions(threads=1, views=2, dtype="qint8", traced=1))
     asked = QUESTIONS[:3]
     plain = detector.probabilities(frames[0], asked)  # traced, before any hook
     head = detector.model.language_model.lm_head
@@ -72,6 +84,7 @@ def test_a_forward_hook_is_run_the_eager_way(frames):
     finally:
         handle.remove()
     assert detector.probabilities(frames[0], asked) == plain  # the graphs were not traced with it
+    assert detector.traced.graph_count == 2
 
 
 def test_the_traced_option_and_its_errors():
@@ -105,6 +118,7 @@ def test_a_model_torch_jit_cannot_trace_runs_eager_with_a_warning_or_fails_with_
     eager = Blip2Detector(BUNDLED_WEIGHTS, DetectorOptions(threads=1, views=2, dtype="qint8", traced=0))
     expected = eager.probabilities(frames[0], QUESTIONS[:2])
     detector = Blip2Detector(BUNDLED_WEIGHTS, DetectorOptions(threads=1, views=2, dtype="qint8"))
+    detector.traced.trace_after = 0
     with pytest.warns(RuntimeWarning, match=r"cannot trace the scoring \(RuntimeError: tracing is gone\)"):
         assert detector.probabilities(frames[0], QUESTIONS[:2]) == expected
     assert detector.traced is None

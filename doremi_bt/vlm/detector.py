@@ -26,7 +26,7 @@ from doremi_bt.vlm.image_features import features_of_views, is_question_conditio
 from doremi_bt.vlm.model import load_checkpoint, quantize_linear_layers
 from doremi_bt.vlm.pixels import VIEW_OFFSETS_PX, frames_to_pixel_values, shifted_views
 from doremi_bt.vlm.prompt import answer_token_ids, encode_questions, question_for
-from doremi_bt.vlm.traced import TracedScoring, TracingUnavailable, can_trace
+from doremi_bt.vlm.traced import TRACE_AFTER_USES, TracedScoring, TracingUnavailable, can_trace
 
 BUNDLED_WEIGHTS = Path(__file__).parent / "weights"
 DTYPES = ("float32", "float16", "bfloat16", "qint8")  # qint8: int8 linear layers on CPU
@@ -56,8 +56,8 @@ class DetectorOptions:
     # A No above this probability is hedged: it does not overturn a constraint already seen
     # holding (None: every No counts, the paper; must not exceed the threshold).
     release: float | None = None
-    # Replay the scoring path as traced TorchScript graphs (doremi_bt/vlm/traced.py): None does
-    # where it can (BLIP-2, decoder-only, CPU), 0 never, 1 insists.
+    # Replay the scoring path as traced TorchScript graphs (doremi_bt/vlm/traced.py): None where it
+    # can (BLIP-2, decoder-only, CPU) for shapes used often enough, 0 never, 1 every shape at once.
     traced: int | None = None
 
     def __post_init__(self) -> None:
@@ -254,7 +254,8 @@ class Blip2Detector:
                     "run on the CPU, which is what the traced path serves; accepted here: traced=0"
                 )
             return None
-        return TracedScoring(self.model, self.options.views, self._score)
+        at_once = self.options.traced == 1  # else a shape is traced once it has been used enough
+        return TracedScoring(self.model, self.options.views, self._score, 0 if at_once else TRACE_AFTER_USES)
 
     def _give_up_tracing(self, error: TracingUnavailable) -> None:
         if self.options.traced == 1:

@@ -12,10 +12,16 @@ A trace holds the shapes it was recorded with, so the question rows are padded t
 the int8 layers' dynamic scales, as they were) and dropped after; the width is left as it is
 (more padding would change those scales, and the int8 answers with them).
 
-Each detector keeps its own graphs (the spec-built detectors are loaded once per process,
-``load_detector``, so an episode loop traces each shape once). A graph holds the weights as they
-were when it was traced and runs no module hooks: with a forward hook registered on the model
-the call goes the eager way, and a model changed in place needs ``TracedScoring.forget()``.
+A trace costs 0.3-0.4 s and saves 1-2.5 ms a call, so by default a shape is traced once it has
+been used ``TRACE_AFTER_USES`` times (until then its calls run the same functions eagerly): a single
+episode, a hundred calls, traces nothing and costs what it did, while a benchmark, an episode
+loop or a long-running robot pays at most about twice the break-even. ``traced=1`` traces every
+shape at its first use. Each detector keeps its own graphs (the spec-built detectors are loaded
+once per process, ``load_detector``, so an episode loop's count runs on across episodes).
+
+A graph holds the weights as they were when it was traced and runs no module hooks: with a
+forward hook registered on the model the call goes the eager way, and a model changed in place
+needs ``TracedScoring.forget()``.
 """
 
 from __future__ import annotations
@@ -26,6 +32,7 @@ from typing import Any
 
 MIN_ROWS = 4  # question rows are padded to a power of two, at least this many
 MAX_GRAPHS = 64  # kept per detector; past this the oldest go
+TRACE_AFTER_USES = 200  # a trace (0.3-0.4 s) is recouped in ~150-350 calls of its shape
 
 
 class TracingUnavailable(RuntimeError):
@@ -67,16 +74,16 @@ class _LogOdds:
     """Image tokens of one frame and its question rows -> Yes-minus-No log-odds per row."""
 
     def __init__(self, model: Any, score: Callable[..., Any]) -> None:
+        from transformers.models.blip_2.modeling_blip_2 import BaseModelOutputWithVisionQformerOutputs
+
         self.model = model
         self.score = score
+        self.outputs = BaseModelOutputWithVisionQformerOutputs
 
     def __call__(self, tokens: Any, input_ids: Any, attention_mask: Any) -> Any:
         import torch
-        from transformers.models.blip_2.modeling_blip_2 import BaseModelOutputWithVisionQformerOutputs
 
-        features = BaseModelOutputWithVisionQformerOutputs(
-            pooler_output=tokens, vision_outputs=None, qformer_outputs=None
-        )
+        features = self.outputs(pooler_output=tokens, vision_outputs=None, qformer_outputs=None)
         index = torch.zeros(input_ids.shape[0], dtype=torch.long)
         return self.score(self.model, features, index, input_ids, attention_mask)
 
@@ -100,28 +107,47 @@ class TracedScoring:
     """``log_odds(pixel_values, input_ids, attention_mask)`` for one frame's views and its
     question rows, through graphs traced on first use of each shape."""
 
-    def __init__(self, model: Any, views: int, score: Callable[..., Any]) -> None:
+    def __init__(
+        self, model: Any, views: int, score: Callable[..., Any], trace_after: int = TRACE_AFTER_USES
+    ) -> None:
         self.model = model
+        self.trace_after = trace_after  # eager uses of a shape before it is traced (0: at once)
         self._modules = list(model.modules())  # walked once: the hook check runs every call
         self._graphs: dict[tuple[Any, ...], Any] = {}
+        self._uses: dict[tuple[Any, ...], int] = {}
         self._image = _ImageTokens(model, views)
         self._log_odds = _LogOdds(model, score)
 
     def log_odds(self, pixel_values: Any, input_ids: Any, attention_mask: Any) -> Any:
         import torch
 
-        tokens = self._run("image", self._image, (pixel_values,))
-        rows = input_ids.shape[0]
-        ids, mask = input_ids, attention_mask
+        image_key = ("image", tuple(pixel_values.shape))
+        if self._due(image_key):
+            tokens = self._graph(image_key, self._image, (pixel_values,))
+        else:
+            tokens = self._image(pixel_values)
+        rows, width = input_ids.shape
         extra = padded_rows(rows) - rows
+        rows_key = ("log-odds", tuple(tokens.shape), rows + extra, width)
+        if not self._due(rows_key):  # the rows as they are: padding them costs an eager call
+            return self._log_odds(tokens, input_ids, attention_mask)
+        ids, mask = input_ids, attention_mask
         if extra:
             ids = torch.cat([ids, ids[-1:].expand(extra, -1)])
             mask = torch.cat([mask, mask[-1:].expand(extra, -1)])
-        return self._run("log-odds", self._log_odds, (tokens, ids, mask))[:rows]
+        return self._graph(rows_key, self._log_odds, (tokens, ids, mask))[:rows]
 
-    def _run(self, part: str, function: Callable[..., Any], inputs: Sequence[Any]) -> Any:
+    def _due(self, key: tuple[Any, ...]) -> bool:
+        """Whether calls of this shape run a graph: traced already, or used often enough now."""
+        if key in self._graphs:
+            return True
+        uses = self._uses.get(key, 0)
+        if uses < self.trace_after:
+            self._uses[key] = uses + 1
+            return False
+        return True
 
-        key = (part, *(tuple(x.shape) for x in inputs))
+    def _graph(self, key: tuple[Any, ...], function: Callable[..., Any], inputs: Sequence[Any]) -> Any:
         graph = self._graphs.get(key)
         if graph is None:
             from transformers.utils import logging as transformers_logging
@@ -147,8 +173,9 @@ class TracedScoring:
         return any(m._forward_hooks or m._forward_pre_hooks for m in self._modules)
 
     def forget(self) -> None:
-        """Drop the traced graphs (after the model's weights were changed in place)."""
+        """Drop the traced graphs and the use counts (after the weights were changed in place)."""
         self._graphs.clear()
+        self._uses.clear()
 
     @property
     def graph_count(self) -> int:
