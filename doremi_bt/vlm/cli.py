@@ -13,6 +13,7 @@ from typing import Any
 
 from doremi_bt.vlm.dataset import DEFAULT_IMAGE_SIZE_PX
 from doremi_bt.vlm.evaluate import EVAL_DTYPES
+from doremi_bt.vlm.recipe import DEFAULT_WORK_DIR
 from doremi_bt.vlm.train_config import TrainConfig  # no torch: it is imported when training starts
 
 DEFAULT_TRAIN_SET = "out/vlm/train.npz"  # doremi-bt detector dataset writes here by default
@@ -129,6 +130,21 @@ def add_commands(subparsers: Any) -> None:
         default=None,
         help="1 or 2, as the detector option (default: 2 for the bundled weights, as --detector vlm; else 1)",
     )
+
+    reproduce = commands.add_parser(
+        "reproduce",
+        help="the bundled arm weights' whole recipe (4 scene sets, 6 training runs; ~3.5 h on 2 cores)",
+    )
+    reproduce.add_argument("--work-dir", default=DEFAULT_WORK_DIR, help="where the sets and models go")
+    reproduce.add_argument("--workers", type=int, default=2, help="processes rendering the scene sets")
+    reproduce.add_argument("--threads", type=int, default=2, help="torch threads of the training runs")
+    reproduce.add_argument(
+        "--scale",
+        type=float,
+        default=1.0,
+        help="shrink every set and stage by this factor in (0, 1] (a smoke run; 1: the recorded recipe)",
+    )
+    reproduce.add_argument("--plan", action="store_true", help="print the steps and which are done; run none")
 
     finetune = commands.add_parser("finetune", help="LoRA-adapt a detector to a new scene set (peft)")
     finetune.add_argument("--model", default=None, help="checkpoint folder (default: the bundled weights)")
@@ -276,7 +292,27 @@ def _finetune(args: argparse.Namespace) -> int:
     return 0
 
 
+def _reproduce(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from doremi_bt.vlm.recipe import plan_lines, reproduce
+
+    if args.plan:
+        print(
+            "\n".join([f"the bundled weights' recipe in {args.work_dir}:", *plan_lines(Path(args.work_dir))])
+        )
+        return 0
+    reproduce(args.work_dir, workers=args.workers, threads=args.threads, scale=args.scale)
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     command = args.detector_command
-    handlers = {"dataset": _dataset, "train": _train, "eval": _eval, "finetune": _finetune}
+    handlers = {
+        "dataset": _dataset,
+        "train": _train,
+        "eval": _eval,
+        "finetune": _finetune,
+        "reproduce": _reproduce,
+    }
     return handlers[command](args)

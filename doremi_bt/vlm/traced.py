@@ -31,7 +31,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 MIN_ROWS = 4  # question rows are padded to a power of two, at least this many
-MAX_GRAPHS = 64  # kept per detector; past this the oldest go
+MAX_GRAPHS = 16  # kept per detector (2-18 MB each); past this the oldest go
 TRACE_AFTER_USES = 200  # a trace (0.3-0.4 s) is recouped in ~150-350 calls of its shape
 
 

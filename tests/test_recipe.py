@@ -1,0 +1,65 @@
+"""``doremi-bt detector reproduce``: the bundled arm weights' recipe as one resumable command."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from doremi_bt.cli import main
+from doremi_bt.errors import ConfigError
+from doremi_bt.vlm import recipe
+from doremi_bt.vlm.detector import BUNDLED_WEIGHTS
+
+pytest.importorskip("torch")
+
+
+def test_the_last_step_is_the_run_that_made_the_bundled_weights():
+    record = json.loads((BUNDLED_WEIGHTS / "training.json").read_text())
+    assert record["stage"] == "done"
+    made = record["train"]
+    last = recipe.STEPS[-1]
+    assert last.out == recipe.FINAL_MODEL
+    assert [Path(p).name for p in made["train_set"].split(",")] == list(last.train_sets)
+    assert (made["joint_steps"], made["joint_lr"], made["language_steps"], made["patch_px"]) == (
+        last.joint_steps,
+        last.joint_lr,
+        last.language_steps,
+        last.patch_px,
+    )
+    assert (made["resume_from"], last.resume_from) == ("out/vlm8/more", "vlm8-more")  # its folder there
+
+
+def test_each_run_resumes_an_earlier_step_and_reads_sets_made_before_it():
+    made: set[str] = set()
+    for step in recipe.STEPS:
+        if isinstance(step, recipe.TrainStep):
+            assert set(step.train_sets) <= made and "heldout.npz" in made
+            assert step.resume_from is None or step.resume_from in made
+        made.add(step.out)
+
+
+def test_a_shrunk_run_makes_a_loadable_detector_and_a_second_run_skips_every_step(tmp_path, capsys):
+    from doremi_bt.vlm.detector import Blip2Detector, DetectorOptions
+
+    work = tmp_path / "recipe"
+    assert main(["detector", "reproduce", "--work-dir", str(work), "--scale", "0.0005"]) == 0
+    first = capsys.readouterr().out
+    assert first.count(" done in ") == len(recipe.STEPS)
+    final = work / recipe.FINAL_MODEL
+    detector = Blip2Detector(final, DetectorOptions(threads=1))
+    assert detector.model.config.vision_config.patch_size == 8
+    (answer,) = detector.probabilities(np.zeros((128, 128, 3), np.uint8), ["Is the red block on the table?"])
+    assert 0.0 <= answer <= 1.0
+
+    assert main(["detector", "reproduce", "--work-dir", str(work), "--scale", "0.0005"]) == 0
+    again = capsys.readouterr().out
+    assert " done in " not in again and again.count(" done ") == len(recipe.STEPS)
+
+
+def test_bad_options_are_one_line_errors(tmp_path):
+    with pytest.raises(ConfigError, match=r"scale=2; accepted: a number in \(0, 1\]"):
+        recipe.reproduce(str(tmp_path / "r"), scale=2)
+    with pytest.raises(ConfigError, match="workers=0; accepted: an integer >= 1"):
+        recipe.reproduce(str(tmp_path / "r"), workers=0)
+    assert not (tmp_path / "r").exists()  # refused before anything was written
