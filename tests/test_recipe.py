@@ -46,6 +46,7 @@ def test_a_shrunk_run_makes_a_loadable_detector_and_a_second_run_skips_every_ste
     assert main(["detector", "reproduce", "--work-dir", str(work), "--scale", "0.0005"]) == 0
     first = capsys.readouterr().out
     assert first.count(" done in ") == len(recipe.STEPS)
+    assert not list(work.glob("*.partial.npz"))  # each set written aside and renamed when complete
     final = work / recipe.FINAL_MODEL
     detector = Blip2Detector(final, DetectorOptions(threads=1))
     assert detector.model.config.vision_config.patch_size == 8
@@ -63,3 +64,6 @@ def test_bad_options_are_one_line_errors(tmp_path):
     with pytest.raises(ConfigError, match="workers=0; accepted: an integer >= 1"):
         recipe.reproduce(str(tmp_path / "r"), workers=0)
     assert not (tmp_path / "r").exists()  # refused before anything was written
+    (tmp_path / "a file").write_text("")
+    with pytest.raises(ConfigError, match=r"work folder .* cannot be made .*accepted: a folder path"):
+        recipe.reproduce(str(tmp_path / "a file"))

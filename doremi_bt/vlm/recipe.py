@@ -7,10 +7,11 @@ then three more runs at 8-px patches. Every argument below is the one recorded i
 of ``detector train`` (which make its first model only).
 
 A step whose output is already complete (a scene set on disk; a model folder whose
-``training.json`` says ``done``) is skipped, so an interrupted run goes on where it stopped. The
-loop frames come from DoReMi episodes run by today's code, so a set drawn again is the same only
-while the episodes are; the weights are comparable, not identical. ``scale`` shrinks every set
-and every stage's steps (a smoke run of the whole chain in minutes; the tests use it).
+``training.json`` says ``done``) is skipped, so an interrupted run starts again at the step it was
+in (a scene set is written under another name and renamed when complete). The loop frames come from
+DoReMi episodes run by today's code, so a set drawn again is the same only while the episodes are;
+the weights are comparable, not identical. ``scale`` shrinks every set and every stage's steps (a
+smoke run of the whole chain in minutes; the tests use it).
 """
 
 from __future__ import annotations
@@ -153,7 +154,12 @@ def reproduce(
         if not isinstance(value, int) or value < 1:
             raise ConfigError(f"{name}={value!r}; accepted: an integer >= 1")
     work = Path(work_dir)
-    work.mkdir(parents=True, exist_ok=True)
+    try:
+        work.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise ConfigError(
+            f"work folder {work_dir!r} cannot be made ({error.strerror}); accepted: a folder path"
+        ) from None
     echo(f"the bundled weights' recipe in {work} (scale {scale:g}):")
     for line in plan_lines(work):
         echo(line)
@@ -172,7 +178,10 @@ def reproduce(
                 palette=palette,
                 camera_jitter=0.25 if step.split == "train" else 0.0,
             )
-            generate_scenes(config, workers=workers).save(work / step.out)
+            # Written under another name and then renamed: a set cut off mid-write is not "done".
+            partial = work / f"{Path(step.out).stem}.partial.npz"
+            generate_scenes(config, workers=workers).save(partial)
+            partial.replace(work / step.out)
         else:
             train(train_config(step, work, scale, threads), echo=echo)
         echo(f"step {number}: {step.out} done in {time.perf_counter() - start:.0f} s")
