@@ -30,6 +30,8 @@ import warnings
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from doremi_bt.vlm.image_features import features_of_views
+
 MIN_ROWS = 4  # question rows are padded to a power of two, at least this many
 MAX_GRAPHS = 16  # kept per detector (2-18 MB each); past this the oldest go
 TRACE_AFTER_USES = 200  # a trace (0.3-0.4 s) is recouped in ~150-350 calls of its shape
@@ -59,15 +61,19 @@ def can_trace(model: Any, device: str) -> bool:
 
 
 class _ImageTokens:
-    """Pixels of ``views`` shifted copies of one frame -> the averaged language-model inputs."""
+    """Pixels of ``views`` shifted copies of one frame -> the averaged language-model inputs, as
+    the eager path makes them (``features_of_views``)."""
 
     def __init__(self, model: Any, views: int) -> None:
         self.model = model
         self.views = views
 
     def __call__(self, pixel_values: Any) -> Any:
-        tokens = self.model.get_image_features(pixel_values=pixel_values, return_dict=True).pooler_output
-        return tokens.view(self.views, tokens.shape[0] // self.views, *tokens.shape[1:]).mean(0)
+        import torch
+
+        one_frame = torch.zeros(1, dtype=torch.long)
+        features, _ = features_of_views(self.model, pixel_values, one_frame, None, self.views)
+        return features.pooler_output
 
 
 class _LogOdds:
@@ -105,7 +111,7 @@ def _as_module(function: Callable[..., Any], model: Any) -> Any:
 
 class TracedScoring:
     """``log_odds(pixel_values, input_ids, attention_mask)`` for one frame's views and its
-    question rows, through graphs traced on first use of each shape."""
+    question rows, through a graph per shape once that shape has been used ``trace_after`` times."""
 
     def __init__(
         self, model: Any, views: int, score: Callable[..., Any], trace_after: int = TRACE_AFTER_USES
