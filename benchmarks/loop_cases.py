@@ -13,6 +13,8 @@ from collections.abc import Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
+from scipy.stats import binomtest
+
 from doremi_bt.errors import DoremiError
 from doremi_bt.runner import RunSpec, run
 
@@ -52,6 +54,14 @@ def loop_table(cases: Cases, learned: Sequence[str], seeds: int, workers: int, f
         met = "/".join("yes" if gap <= TARGET_POINTS else "no" for gap in gaps)
         counts = " | ".join(f"{wins[(case, d)]}/{seeds}" for d in detectors)
         lines.append(f"| {case} | {counts} | {'/'.join(f'{g:.0f}' for g in gaps)} | {met} |")
+    total = seeds * len(cases)
+    for detector in detectors:  # ten seeds a row say little alone: the pooled rate and its interval
+        won = sum(wins[(case, detector)] for case in cases)
+        interval = binomtest(won, total).proportion_ci(method="wilson")
+        lines.append(
+            f"  all cases, {detector}: {won}/{total} = {100 * won / total:.0f}% "
+            f"(95% Wilson interval {100 * interval.low:.0f}-{100 * interval.high:.0f}%)"
+        )
     for (detector, case, reason), count in sorted(reasons.items(), key=str):
         lines.append(f"  {detector} failures, {case}: {count} x {reason}")
     return "\n".join(lines)
