@@ -92,6 +92,8 @@ def test_the_traced_option_and_its_errors():
     assert DetectorOptions.parse("").traced is None
     with pytest.raises(ConfigError, match=r"traced=2; accepted: 0 or 1"):
         DetectorOptions.parse("traced=2")
+    with pytest.raises(ConfigError, match=r"'traced=yes' is not a number; accepted: traced=0\|1"):
+        DetectorOptions.parse("traced=yes")
     with pytest.raises(ConfigError, match="traced=1 runs on the CPU only"):
         DetectorOptions(device="cuda", traced=1)
     with pytest.raises(ConfigError, match=r"accepted:.*traced=0\|1"):

@@ -38,6 +38,7 @@ BUNDLED_DTYPE = "qint8"  # --detector vlm: int8 linear layers, 1.4x faster, with
 BUNDLED_RELEASE = 0.15  # --detector vlm (arm): a No above p 0.15 is hedged (docs/detectors.md)
 VIEW_CHOICES = (1, len(VIEW_OFFSETS_PX))
 OPTION_NAMES = ("device", "dtype", "threshold", "release", "threads", "confirm", "views", "traced")
+NUMBER_FORMS = {"threshold": "P in (0, 1)", "release": "P in (0, threshold]", "views": "1|2", "traced": "0|1"}
 
 
 @dataclass(frozen=True)
@@ -106,7 +107,8 @@ class DetectorOptions:
                 real_valued = key in ("threshold", "release")
                 values[key] = value if text_valued else float(value) if real_valued else int(value)
             except ValueError:
-                raise ConfigError(f"detector option {part!r} is not a number") from None
+                accepted = f"{key}={NUMBER_FORMS.get(key, 'N, an integer')}"
+                raise ConfigError(f"detector option {part!r} is not a number; accepted: {accepted}") from None
         return cls(**values)
 
 
