@@ -91,7 +91,8 @@ def main() -> None:
         frame = world.render_rgb()
     # Warm-up: past the uses after which the default traces a shape, so the figure is the
     # steady state a loop reaches (a single episode's first calls run eager).
-    for _ in range(TRACE_AFTER_USES + 10):
+    warm_up = TRACE_AFTER_USES + 10 if detector.traced is not None else 10
+    for _ in range(warm_up):
         detector.detect(frame, CONSTRAINTS)
     times_ms = []
     reference = []

@@ -133,8 +133,10 @@ def taken_as_holding(constraint: Constraint, verdict: Verdict, skill: SkillLeaf 
     docs/detectors.md "Hedged answers"), as the constraint conditions judge an established one."""
     if verdict.satisfied:
         return True
-    if not verdict.hedged or skill is None:
-        return verdict.hedged
+    if not verdict.hedged:
+        return False
+    if skill is None:  # no skill to have set out to change it: the plan stated it held
+        return True
     fact = parse_fact(constraint.text)
     return fact not in skill.achieves() and fact not in skill.ended_facts()
 

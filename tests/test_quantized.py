@@ -14,7 +14,7 @@ from doremi_bt.vlm.detector import (
 )
 
 pytest.importorskip("torch")
-pytestmark = pytest.mark.skipif(not (BUNDLED_WEIGHTS / "config.json").is_file(), reason="no bundled weights")
+
 
 QUESTIONS = (
     Constraint("The robot is holding red block"),

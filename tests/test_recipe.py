@@ -57,6 +57,20 @@ def test_a_shrunk_run_makes_a_loadable_detector_and_a_second_run_skips_every_ste
     again = capsys.readouterr().out
     assert " done in " not in again and again.count(" done ") == len(recipe.STEPS)
 
+    # A run cut off in its last step runs that step again, and only that one.
+    record = final / "training.json"
+    record.write_text(json.dumps({**json.loads(record.read_text()), "stage": "joint step 1"}))
+    assert main(["detector", "reproduce", "--work-dir", str(work), "--scale", "0.0005"]) == 0
+    resumed = capsys.readouterr().out
+    assert resumed.count(" done in ") == 1 and f"{recipe.FINAL_MODEL} done in" in resumed
+
+    # The shrunk sets and models are never taken for the recorded recipe's, nor overwritten.
+    before = (work / "train.npz").stat().st_mtime_ns
+    with pytest.raises(ConfigError, match=r"train.npz' was made with other arguments .* at scale 1;"):
+        recipe.reproduce(str(work), scale=1.0)
+    assert main(["detector", "reproduce", "--work-dir", str(work), "--plan"]) == 2
+    assert (work / "train.npz").stat().st_mtime_ns == before
+
 
 def test_bad_options_are_one_line_errors(tmp_path):
     with pytest.raises(ConfigError, match=r"scale=2; accepted: a number in \(0, 1\]"):

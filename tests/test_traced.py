@@ -10,7 +10,11 @@ from doremi_bt.vlm import traced
 from doremi_bt.vlm.detector import BUNDLED_WEIGHTS, Blip2Detector, DetectorOptions
 
 pytest.importorskip("torch")
-pytestmark = pytest.mark.skipif(not (BUNDLED_WEIGHTS / "config.json").is_file(), reason="no bundled weights")
+
+
+def test_the_bundled_weights_are_there():  # committed with the code: missing is a failure, not a skip
+    assert (BUNDLED_WEIGHTS / "config.json").is_file()
+
 
 COLOURS = ("brown", "red", "green", "blue", "yellow")
 QUESTIONS = [f"Is the {a} block on the {b} block?" for a, b in itertools.permutations(COLOURS, 2)] + [
@@ -103,8 +107,7 @@ def test_the_traced_option_and_its_errors():
 def test_a_question_conditioned_checkpoint_runs_eager_and_refuses_traced_1():
     from doremi_bt.vlm.bundled import HUMANOID_WEIGHTS
 
-    if not (HUMANOID_WEIGHTS / "config.json").is_file():
-        pytest.skip("no bundled humanoid weights")
+    assert (HUMANOID_WEIGHTS / "config.json").is_file()  # committed with the code, like the arm's
     assert Blip2Detector(HUMANOID_WEIGHTS, DetectorOptions(threads=1)).traced is None
     with pytest.raises(DetectorError, match=r"traced=1: .* accepted here: traced=0"):
         Blip2Detector(HUMANOID_WEIGHTS, DetectorOptions(threads=1, traced=1))

@@ -299,7 +299,12 @@ def _reproduce(args: argparse.Namespace) -> int:
 
     if args.plan:
         print(
-            "\n".join([f"the bundled weights' recipe in {args.work_dir}:", *plan_lines(Path(args.work_dir))])
+            "\n".join(
+                [
+                    f"the bundled weights' recipe in {args.work_dir}:",
+                    *plan_lines(Path(args.work_dir), args.scale),
+                ]
+            )
         )
         return 0
     reproduce(args.work_dir, workers=args.workers, threads=args.threads, scale=args.scale)

@@ -7,11 +7,13 @@ then three more runs at 8-px patches. Every argument below is the one recorded i
 of ``detector train`` (which make its first model only).
 
 A step whose output is already complete (a scene set on disk; a model folder whose
-``training.json`` says ``done``) is skipped, so an interrupted run starts again at the step it was
-in (a scene set is written under another name and renamed when complete). The loop frames come from
-DoReMi episodes run by today's code, so a set drawn again is the same only while the episodes are;
-the weights are comparable, not identical. ``scale`` shrinks every set and every stage's steps (a
-smoke run of the whole chain in minutes; the tests use it).
+``training.json`` says ``done``), made with the same arguments, is skipped, so an interrupted run
+starts again at the step it was in (a scene set is written under another name and renamed when
+complete). One made with other arguments (a shrunk run's in the same folder) is an error, never
+taken as done. The loop frames come from DoReMi episodes run by today's code, so a set drawn again
+is the same only while the episodes are; the weights are comparable, not identical. ``scale``
+shrinks every set and every stage's steps (a smoke run of the whole chain in minutes; the tests use
+it).
 """
 
 from __future__ import annotations
@@ -20,10 +22,14 @@ import json
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from typing import Any
+
+import numpy as np
 
 from doremi_bt.errors import ConfigError
+from doremi_bt.vlm.dataset import DatasetConfig
 from doremi_bt.vlm.train_config import TrainConfig
 
 DEFAULT_WORK_DIR = "out/vlm-recipe"
@@ -39,6 +45,9 @@ class SceneSetStep:
     episode_frames: int
     seed: int
     split: str = "train"
+    palette: str = "mixed"
+    camera_jitter: float = 0.25
+    minutes: int = 0  # measured on this 2-core machine (docs/vlm.md), for the plan it prints
 
 
 @dataclass(frozen=True)
@@ -51,18 +60,20 @@ class TrainStep:
     language_lr: float = 1e-3
     resume_from: str | None = None
     patch_px: int | None = None
-    minutes: int = 0  # measured on this 2-core machine (docs/vlm.md), for the plan it prints
+    minutes: int = 0
 
 
 STEPS: tuple[SceneSetStep | TrainStep, ...] = (
-    SceneSetStep("train.npz", 26000, 18000, seed=0),
-    SceneSetStep("heldout.npz", 600, 600, seed=0, split="heldout"),
+    SceneSetStep("train.npz", 26000, 18000, seed=0, minutes=8),
+    SceneSetStep(
+        "heldout.npz", 600, 600, seed=0, split="heldout", palette="named", camera_jitter=0.0, minutes=1
+    ),
     # Stage 1 (9,000 steps) too: the recorded run took its tower from an interrupted run of the
     # same stage on the same set and seed (out/vlm/tower), which this recomputes.
     TrainStep("blip2", ("train.npz",), 5000, 3000, 3e-4, minutes=80),
-    SceneSetStep("train-seed1.npz", 26000, 18000, seed=1),
+    SceneSetStep("train-seed1.npz", 26000, 18000, seed=1, minutes=9),
     TrainStep("blip2-data", TRAIN_SEED1, 3000, 2000, 3e-4, language_lr=3e-4, resume_from="blip2", minutes=13),
-    SceneSetStep("loop-seed2.npz", 0, 12000, seed=2),
+    SceneSetStep("loop-seed2.npz", 0, 12000, seed=2, minutes=4),
     TrainStep(
         "blip2-loop",
         ("loop-seed2.npz", "train-seed1.npz"),
@@ -78,7 +89,9 @@ STEPS: tuple[SceneSetStep | TrainStep, ...] = (
     TrainStep("vlm8-more", THREE_SETS, 0, 4000, 3e-4, resume_from="vlm8-resumed", patch_px=8, minutes=33),
     TrainStep(FINAL_MODEL, THREE_SETS, 0, 4000, 1e-4, resume_from="vlm8-more", patch_px=8, minutes=32),
 )
-SET_MINUTES = {"train.npz": 8, "heldout.npz": 1, "train-seed1.npz": 9, "loop-seed2.npz": 4}
+# Settings that may differ between a run and its resumption without changing what it makes.
+RUN_SETTINGS = ("threads", "log_every", "checkpoint_every", "shard")
+PATH_SETTINGS = ("train_set", "heldout_set", "out_dir", "resume_from", "vision_from")  # names compared
 
 
 def scaled(count: int, scale: float) -> int:
@@ -86,32 +99,18 @@ def scaled(count: int, scale: float) -> int:
     return 0 if count == 0 else max(1, math.ceil(count * scale))
 
 
-def step_done(step: SceneSetStep | TrainStep, work: Path) -> bool:
-    target = work / step.out
-    if isinstance(step, SceneSetStep):
-        return target.is_file()
-    record = target / "training.json"
-    if not record.is_file():
-        return False
-    try:
-        return bool(json.loads(record.read_text(encoding="utf-8")).get("stage") == "done")
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
-        return False
+def dataset_config(step: SceneSetStep, scale: float) -> DatasetConfig:
+    return DatasetConfig(
+        scenes=scaled(step.scenes, scale),
+        episode_frames=scaled(step.episode_frames, scale),
+        seed=step.seed,
+        split=step.split,
+        palette=step.palette,
+        camera_jitter=step.camera_jitter,
+    )
 
 
-def plan_lines(work: Path) -> list[str]:
-    """One line a step: what it makes, whether it is done, and its measured time."""
-    lines = []
-    for number, step in enumerate(STEPS, 1):
-        state = "done" if step_done(step, work) else "to do"
-        minutes = SET_MINUTES.get(step.out, 0) if isinstance(step, SceneSetStep) else step.minutes
-        lines.append(f"  {number:2d}. {step.out:<16} {state:<6} ~{minutes} min")
-    total = sum(SET_MINUTES.get(s.out, 0) if isinstance(s, SceneSetStep) else s.minutes for s in STEPS)
-    lines.append(f"  in all ~{total} min on this 2-core machine (docs/vlm.md, The bundled weights)")
-    return lines
-
-
-def train_config(step: TrainStep, work: Path, scale: float, threads: int) -> TrainConfig:
+def train_config(step: TrainStep, work: Path, scale: float, threads: int = 2) -> TrainConfig:
     config = TrainConfig(
         train_set=",".join(str(work / name) for name in step.train_sets),
         heldout_set=str(work / "heldout.npz"),
@@ -137,6 +136,75 @@ def train_config(step: TrainStep, work: Path, scale: float, threads: int) -> Tra
     )
 
 
+def step_done(step: SceneSetStep | TrainStep, work: Path, scale: float) -> bool:
+    """Whether the step's output is complete. One made with other arguments (another ``scale``, a
+    run of another recipe in the same folder) is an error, never taken as done nor overwritten."""
+    target = work / step.out
+    if isinstance(step, SceneSetStep):
+        if not target.is_file():
+            return False
+        made, wanted = _stored_set_config(target), asdict(dataset_config(step, scale))
+    else:
+        record = _read_json(target / "training.json")
+        if record is None or record.get("stage") != "done":
+            return False  # absent or cut off: that step runs again
+        made, wanted = dict(record.get("train", {})), asdict(train_config(step, work, scale))
+    if _comparable(made, wanted) != _comparable(wanted, wanted):
+        raise ConfigError(
+            f"{str(target)!r} was made with other arguments than this recipe at scale {scale:g}; accepted: "
+            "the --scale it was made with, another --work-dir, or delete it"
+        )
+    return True
+
+
+def _comparable(settings: dict[str, Any], keys: dict[str, Any]) -> dict[str, Any]:
+    """``settings`` on the keys of ``keys`` that decide what a step makes, paths by file name (the
+    work folder may be named another way on resuming)."""
+    out: dict[str, Any] = {}
+    for key in keys:
+        if key in RUN_SETTINGS:
+            continue
+        value = settings.get(key)
+        if key in PATH_SETTINGS and isinstance(value, str):
+            value = [Path(part).name for part in value.split(",")]
+        out[key] = value
+    return out
+
+
+def _read_json(path: Path) -> dict[str, Any] | None:
+    try:
+        loaded = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return None
+    return loaded if isinstance(loaded, dict) else None
+
+
+def _stored_set_config(path: Path) -> dict[str, Any]:
+    try:
+        with np.load(path, allow_pickle=False) as stored:
+            loaded = json.loads(str(stored["config"]))
+    except (OSError, ValueError, KeyError, json.JSONDecodeError):
+        return {}  # unreadable: not this recipe's set
+    return loaded if isinstance(loaded, dict) else {}
+
+
+def check_scale(scale: float) -> None:
+    if not (isinstance(scale, int | float) and 0 < scale <= 1):
+        raise ConfigError(f"scale={scale!r}; accepted: a number in (0, 1] (1: the recorded recipe)")
+
+
+def plan_lines(work: Path, scale: float = 1.0) -> list[str]:
+    """One line a step: what it makes, whether it is done, and its measured time."""
+    check_scale(scale)
+    lines = []
+    for number, step in enumerate(STEPS, 1):
+        state = "done" if step_done(step, work, scale) else "to do"
+        lines.append(f"  {number:2d}. {step.out:<16} {state:<6} ~{step.minutes} min")
+    total = sum(step.minutes for step in STEPS)
+    lines.append(f"  in all ~{total} min on this 2-core machine (docs/vlm.md, The bundled weights)")
+    return lines
+
+
 def reproduce(
     work_dir: str = DEFAULT_WORK_DIR,
     workers: int = 2,
@@ -145,11 +213,10 @@ def reproduce(
     echo: Callable[[str], None] = print,
 ) -> Path:
     """Run the steps not yet done; returns the final model folder."""
-    from doremi_bt.vlm.dataset import DatasetConfig, generate_scenes
+    from doremi_bt.vlm.dataset import generate_scenes
     from doremi_bt.vlm.train import train
 
-    if not (isinstance(scale, int | float) and 0 < scale <= 1):
-        raise ConfigError(f"scale={scale!r}; accepted: a number in (0, 1] (1: the recorded recipe)")
+    check_scale(scale)
     for name, value in (("workers", workers), ("threads", threads)):
         if not isinstance(value, int) or value < 1:
             raise ConfigError(f"{name}={value!r}; accepted: an integer >= 1")
@@ -161,26 +228,17 @@ def reproduce(
             f"work folder {work_dir!r} cannot be made ({error.strerror}); accepted: a folder path"
         ) from None
     echo(f"the bundled weights' recipe in {work} (scale {scale:g}):")
-    for line in plan_lines(work):
+    for line in plan_lines(work, scale):
         echo(line)
     for number, step in enumerate(STEPS, 1):
-        if step_done(step, work):
+        if step_done(step, work, scale):
             continue
         start = time.perf_counter()
         echo(f"step {number}: {step.out}")
         if isinstance(step, SceneSetStep):
-            palette = "mixed" if step.split == "train" else "named"
-            config = DatasetConfig(
-                scenes=scaled(step.scenes, scale),
-                episode_frames=scaled(step.episode_frames, scale),
-                seed=step.seed,
-                split=step.split,
-                palette=palette,
-                camera_jitter=0.25 if step.split == "train" else 0.0,
-            )
             # Written under another name and then renamed: a set cut off mid-write is not "done".
             partial = work / f"{Path(step.out).stem}.partial.npz"
-            generate_scenes(config, workers=workers).save(partial)
+            generate_scenes(dataset_config(step, scale), workers=workers).save(partial)
             partial.replace(work / step.out)
         else:
             train(train_config(step, work, scale, threads), echo=echo)
