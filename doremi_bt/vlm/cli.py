@@ -105,6 +105,12 @@ def add_commands(subparsers: Any) -> None:
         "128 px); a --resume-from/--vision-from folder of another patch size has its tower resized to it",
     )
     train.add_argument(
+        "--tower-questions",
+        type=int,
+        default=TRAIN_DEFAULTS["tower_questions"],
+        help="arm sets: ask every pair of every tower this many times, 0..16 (0: the set's questions)",
+    )
+    train.add_argument(
         "--question-conditioned",
         action="store_true",
         help="the Q-Former reads the question too (InstructBLIP's form; arm sets: its colour words too)",
@@ -227,6 +233,7 @@ def _train(args: argparse.Namespace) -> int:
         query_tokens=args.query_tokens,
         patch_px=args.patch_px,
         question_conditioned=args.question_conditioned,
+        tower_questions=args.tower_questions,
     )
     train(config)
     return 0

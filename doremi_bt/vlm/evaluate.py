@@ -18,8 +18,10 @@ from doremi_bt.errors import ConfigError
 from doremi_bt.facts import parse_fact
 from doremi_bt.vlm.colours import NAMED_COLOURS, UNSEEN_COLOURS, colour_rgb
 from doremi_bt.vlm.dataset import COLORS, HELDOUT_ON_PAIRS, SUPPORT_CLASSES, SceneSet
+from doremi_bt.vlm.tower_questions import above_not_on
 
 UNDER_ANOTHER_BLOCK = "on, a block on top (a tower's lower pairs)"
+ABOVE_NOT_ON = "on, a block between (above, not on)"
 
 
 @dataclass(frozen=True)
@@ -96,10 +98,16 @@ def _slot_named(scenes: SceneSet, scene: int, word: str) -> int | None:
 
 def upper_block_slot(scenes: SceneSet, scene: int, text: str) -> int | None:
     """For a question "X on Y" (Y a block) about that image, X's slot in ``COLORS``; else None."""
+    slots = block_pair_slots(scenes, scene, text)
+    return slots[0] if slots else None
+
+
+def block_pair_slots(scenes: SceneSet, scene: int, text: str) -> tuple[int | None, int | None] | None:
+    """For a question "X on Y" (Y a block) about that image, X's and Y's slots; else None."""
     fact = parse_fact(text)
     if fact is None or fact.negated or fact.predicate != "on" or not fact.args[1].endswith(" block"):
         return None
-    return _slot_named(scenes, scene, fact.args[0].removesuffix(" block"))
+    return tuple(_slot_named(scenes, scene, arg.removesuffix(" block")) for arg in fact.args)  # type: ignore[return-value]
 
 
 def has_block_on(scenes: SceneSet, scene: int, slot: int) -> bool:
@@ -135,9 +143,13 @@ def summarise(scenes: SceneSet, probabilities: Sequence[float], threshold: float
             groups.setdefault("held-out colour pairs", []).append(i)
         if _unseen_colour(question.text):
             groups.setdefault("unseen colours", []).append(i)
-        upper = upper_block_slot(scenes, question.scene, question.text)
+        slots = block_pair_slots(scenes, question.scene, question.text)
+        upper, lower = slots if slots else (None, None)
         if upper is not None and has_block_on(scenes, question.scene, upper):
             groups.setdefault(UNDER_ANOTHER_BLOCK, []).append(i)
+        supports = scenes.supports[question.scene]
+        if upper is not None and lower is not None and above_not_on(supports, upper, lower):
+            groups.setdefault(ABOVE_NOT_ON, []).append(i)
     by_group = {
         name: Confusion.from_predictions([labels[i] for i in rows], [predicted[i] for i in rows])
         for name, rows in sorted(groups.items())

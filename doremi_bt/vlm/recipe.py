@@ -22,7 +22,7 @@ import json
 import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, replace
+from dataclasses import MISSING, asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -92,6 +92,10 @@ STEPS: tuple[SceneSetStep | TrainStep, ...] = (
 # Settings that may differ between a run and its resumption without changing what it makes.
 RUN_SETTINGS = ("threads", "log_every", "checkpoint_every", "shard")
 PATH_SETTINGS = ("train_set", "heldout_set", "out_dir", "resume_from", "vision_from")  # names compared
+# A record written before a setting existed was made with that setting's default.
+SETTING_DEFAULTS = {
+    f.name: f.default for f in (*fields(TrainConfig), *fields(DatasetConfig)) if f.default is not MISSING
+}
 
 
 def scaled(count: int, scale: float) -> int:
@@ -164,7 +168,7 @@ def _comparable(settings: dict[str, Any], keys: dict[str, Any]) -> dict[str, Any
     for key in keys:
         if key in RUN_SETTINGS:
             continue
-        value = settings.get(key)
+        value = settings.get(key, SETTING_DEFAULTS.get(key))
         if key in PATH_SETTINGS and isinstance(value, str):
             value = [Path(part).name for part in value.split(",")]
         out[key] = value

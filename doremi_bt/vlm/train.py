@@ -49,6 +49,7 @@ from doremi_bt.vlm.patch_resize import fit_patch_size
 from doremi_bt.vlm.prompt import answer_token_ids
 from doremi_bt.vlm.question_stages import QuestionBank, train_joint, train_language
 from doremi_bt.vlm.sentence_stage import train_vision_on_sentences
+from doremi_bt.vlm.tower_questions import with_tower_questions
 from doremi_bt.vlm.train_config import TrainConfig
 from doremi_bt.vlm.vision_stage import train_vision
 
@@ -157,6 +158,13 @@ def train(
     out = Path(config.out_dir)
     log = _Log(out / "train.log", echo)
     scenes = SceneSet.load_many(config.train_set)
+    if config.tower_questions:
+        if not has_block_masks(scenes):
+            raise ConfigError("--tower-questions is for arm sets (block towers); accepted with this set: 0")
+        before = len(scenes.questions)
+        scenes = with_tower_questions(scenes, config.seed, config.tower_questions)
+        asked_more = len(scenes.questions) - before
+        log(f"tower questions: {asked_more} added ({config.tower_questions} per pair of a tower of 3 or more)")
     heldout = SceneSet.load(config.heldout_set) if config.heldout_set else None
     spec = spec or SmallBlip2Spec.for_image_size(scenes.config.image_size_px)
     if config.query_tokens is not None:

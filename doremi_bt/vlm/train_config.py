@@ -48,6 +48,9 @@ class TrainConfig:
     # Sets without block masks: the Q-Former reads the question too (InstructBLIP's form,
     # ``doremi_bt.vlm.image_features``), so its tokens keep what the asked sentence needs.
     question_conditioned: bool = False
+    # Arm sets: every pair of every tower in the images asked this many times (0: the set's own
+    # questions only), so "on" is contrasted with "above" (doremi_bt.vlm.tower_questions).
+    tower_questions: int = 0
 
     def __post_init__(self) -> None:
         for name in ("vision_steps", "language_steps", "joint_steps"):
@@ -67,6 +70,8 @@ class TrainConfig:
             raise ConfigError(
                 f"patch_px={self.patch_px!r}; accepted: an integer 2..64 dividing the set's image size"
             )
+        if not isinstance(self.tower_questions, int) or not 0 <= self.tower_questions <= 16:
+            raise ConfigError(f"tower_questions={self.tower_questions!r}; accepted: an integer 0..16")
         for name in ("batch_images", "batch_questions", "threads", "log_every", "checkpoint_every"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name}={getattr(self, name)!r}; accepted: an integer >= 1")
