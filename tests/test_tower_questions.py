@@ -109,3 +109,17 @@ def test_detector_eval_has_a_row_for_the_block_two_below() -> None:
     scenes = _scenes([tower], questions, split="heldout")
     row = summarise(scenes, [0.9, 0.9, 0.1, 0.1]).by_group[ABOVE_NOT_ON]
     assert (row.tp, row.fn, row.fp, row.tn) == (0, 0, 1, 0)  # "above" read as "on"
+
+
+def test_training_refuses_tower_questions_on_a_set_without_blocks_and_writes_nothing(tmp_path) -> None:
+    pytest.importorskip("torch")
+    from doremi_bt.vlm.train import train
+
+    no_blocks = _scenes(
+        [_supports()], [Question(0, "the robot is holding red block", False, "holding", False)]
+    )
+    path = no_blocks.save(tmp_path / "set.npz")
+    out = tmp_path / "model"
+    with pytest.raises(ConfigError, match=r"for arm sets .*accepted with this set: 0"):
+        train(TrainConfig(train_set=str(path), out_dir=str(out), tower_questions=2), echo=None)
+    assert not out.exists()

@@ -107,7 +107,8 @@ def block_pair_slots(scenes: SceneSet, scene: int, text: str) -> tuple[int | Non
     fact = parse_fact(text)
     if fact is None or fact.negated or fact.predicate != "on" or not fact.args[1].endswith(" block"):
         return None
-    return tuple(_slot_named(scenes, scene, arg.removesuffix(" block")) for arg in fact.args)  # type: ignore[return-value]
+    upper, lower = (_slot_named(scenes, scene, arg.removesuffix(" block")) for arg in fact.args)
+    return upper, lower
 
 
 def has_block_on(scenes: SceneSet, scene: int, slot: int) -> bool:

@@ -3,9 +3,10 @@
 The recipe's sets ask a few questions per image, so on a tower of three the pair "top on bottom"
 (false: a block lies between) is one hard negative among many: out/vlm/train.npz asks 1,565 of
 its 3,522 such pairs, 0.6% of its questions, and the bundled weights answer it "yes" five times
-in six (docs/vlm.md): they read "on" as "above". :func:`with_tower_questions` adds, from each image's supports, every such pair as a "no"
-question beside the tower's true pairs as "yes" ones, so each image holding a tower contrasts
-the two (towers of two have no such pair and get nothing). Pairs the set's split keeps out
+in six (docs/vlm.md): they read "on" as "above". :func:`with_tower_questions` adds, from each
+image's supports, every such pair as a "no" question beside the tower's true pairs as "yes"
+ones, so each image holding a tower contrasts the two (towers of two have no such pair and get
+nothing). Pairs the set's split keeps out
 (held-out pairs in a train set) are never asked.
 """
 

@@ -156,15 +156,12 @@ def train(
 
     torch.set_num_threads(config.threads)
     out = Path(config.out_dir)
-    log = _Log(out / "train.log", echo)
     scenes = SceneSet.load_many(config.train_set)
+    asked_before = len(scenes.questions)
     if config.tower_questions:
         if not has_block_masks(scenes):
             raise ConfigError("--tower-questions is for arm sets (block towers); accepted with this set: 0")
-        before = len(scenes.questions)
         scenes = with_tower_questions(scenes, config.seed, config.tower_questions)
-        asked_more = len(scenes.questions) - before
-        log(f"tower questions: {asked_more} added ({config.tower_questions} per pair of a tower of 3 or more)")
     heldout = SceneSet.load(config.heldout_set) if config.heldout_set else None
     spec = spec or SmallBlip2Spec.for_image_size(scenes.config.image_size_px)
     if config.query_tokens is not None:
@@ -183,6 +180,10 @@ def train(
             "humanoid's); accepted with an arm set: neither (it has its own block targets and "
             "per-slot query tokens)"
         )
+    log = _Log(out / "train.log", echo)  # after the checks: a refused run writes nothing
+    if config.tower_questions:
+        asked_more = len(scenes.questions) - asked_before
+        log(f"tower questions: {asked_more} added ({config.tower_questions} per pair of a 3+ block tower)")
     # Words of the questions the arm vocabulary lacks; an arm set has none (the same ids as ever).
     # "orange" is a colour word and a food: it stays one token, the colour's.
     words = question_words(q.text for q in scenes.questions)
