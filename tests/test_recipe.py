@@ -36,7 +36,18 @@ def test_each_run_resumes_an_earlier_step_and_reads_sets_made_before_it():
         if isinstance(step, recipe.TrainStep):
             assert set(step.train_sets) <= made and "heldout.npz" in made
             assert step.resume_from is None or step.resume_from in made
+            assert step.vision_from is None or step.vision_from in made
         made.add(step.out)
+
+
+def test_each_run_keeps_its_recorded_thread_count_unless_told(tmp_path):
+    record = json.loads((BUNDLED_WEIGHTS / "training.json").read_text())
+    assert recipe.STEPS[-1].threads == record["train"]["threads"]
+    first = next(s for s in recipe.STEPS if isinstance(s, recipe.TrainStep) and s.out == "blip2")
+    assert (first.threads, first.vision_from) == (1, "tower")  # out/vlm/blip2 ran on one thread
+    assert recipe.train_config(first, tmp_path, 1.0).threads == 1
+    assert recipe.train_config(first, tmp_path, 1.0, threads=2).threads == 2
+    assert recipe.train_config(first, tmp_path, 1.0).vision_from == str(tmp_path / "tower")
 
 
 def test_a_shrunk_run_makes_a_loadable_detector_and_a_second_run_skips_every_step(tmp_path, capsys):

@@ -143,7 +143,13 @@ def add_commands(subparsers: Any) -> None:
     )
     reproduce.add_argument("--work-dir", default=DEFAULT_WORK_DIR, help="where the sets and models go")
     reproduce.add_argument("--workers", type=int, default=2, help="processes rendering the scene sets")
-    reproduce.add_argument("--threads", type=int, default=2, help="torch threads of the training runs")
+    reproduce.add_argument(
+        "--threads",
+        type=int,
+        default=None,
+        help="torch threads of every training run (default: each run's recorded count, which repeats "
+        "its weights bit for bit; another count gives comparable weights)",
+    )
     reproduce.add_argument(
         "--scale",
         type=float,

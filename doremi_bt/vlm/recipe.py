@@ -1,17 +1,19 @@
 """The bundled arm weights' recipe as one command: ``doremi-bt detector reproduce``.
 
 The weights in ``doremi_bt/vlm/weights`` were found step by step (docs/vlm.md, *The bundled
-weights*): four scene sets, a 16-px model trained in three runs that each resume the one before,
-then three more runs at 8-px patches. Every argument below is the one recorded in that run's
-``training.json`` and in each scene set's stored config, so this is that chain, not the defaults
-of ``detector train`` (which make its first model only).
+weights*): four scene sets, a vision tower, a 16-px model trained on it in three runs that each
+resume the one before, then three more runs at 8-px patches. Every argument below is the one
+recorded in that run's ``training.json`` and in each scene set's stored config, so this is that
+chain, not the defaults of ``detector train`` (which make its first model only). Each run also
+keeps its recorded thread count: torch's sums come out in another order on another count, which
+moves the weights by float rounding (the same threads repeat a run bit for bit).
 
 A step whose output is already complete (a scene set on disk; a model folder whose
 ``training.json`` says ``done``), made with the same arguments, is skipped, so an interrupted run
 starts again at the step it was in (a scene set is written under another name and renamed when
 complete). One made with other arguments (a shrunk run's in the same folder) is an error, never
 taken as done. The loop frames come from DoReMi episodes run by today's code, so a set drawn again
-is the same only while the episodes are; the weights are comparable, not identical. ``scale``
+is the same only while the episodes are, and the weights with it. ``scale
 shrinks every set and every stage's steps (a smoke run of the whole chain in minutes; the tests use
 it).
 """
@@ -59,7 +61,9 @@ class TrainStep:
     joint_lr: float
     language_lr: float = 1e-3
     resume_from: str | None = None
+    vision_from: str | None = None
     patch_px: int | None = None
+    threads: int = 2  # as recorded; another count gives comparable weights, not the same bits
     minutes: int = 0
 
 
@@ -68,9 +72,10 @@ STEPS: tuple[SceneSetStep | TrainStep, ...] = (
     SceneSetStep(
         "heldout.npz", 600, 600, seed=0, split="heldout", palette="named", camera_jitter=0.0, minutes=1
     ),
-    # Stage 1 (9,000 steps) too: the recorded run took its tower from an interrupted run of the
-    # same stage on the same set and seed (out/vlm/tower), which this recomputes.
-    TrainStep("blip2", ("train.npz",), 5000, 3000, 3e-4, minutes=80),
+    # Stage 1 alone (9,000 steps): the recorded run took its tower from a run stopped in its
+    # language stage (out/vlm/tower, 2 threads); this one stops there by design.
+    TrainStep("tower", ("train.npz",), 0, 0, 3e-4, minutes=22),
+    TrainStep("blip2", ("train.npz",), 5000, 3000, 3e-4, vision_from="tower", threads=1, minutes=37),
     SceneSetStep("train-seed1.npz", 26000, 18000, seed=1, minutes=9),
     TrainStep("blip2-data", TRAIN_SEED1, 3000, 2000, 3e-4, language_lr=3e-4, resume_from="blip2", minutes=13),
     SceneSetStep("loop-seed2.npz", 0, 12000, seed=2, minutes=4),
@@ -114,7 +119,8 @@ def dataset_config(step: SceneSetStep, scale: float) -> DatasetConfig:
     )
 
 
-def train_config(step: TrainStep, work: Path, scale: float, threads: int = 2) -> TrainConfig:
+def train_config(step: TrainStep, work: Path, scale: float, threads: int | None = None) -> TrainConfig:
+    """The step's run; ``threads`` None: the count it was recorded with."""
     config = TrainConfig(
         train_set=",".join(str(work / name) for name in step.train_sets),
         heldout_set=str(work / "heldout.npz"),
@@ -124,8 +130,9 @@ def train_config(step: TrainStep, work: Path, scale: float, threads: int = 2) ->
         joint_steps=step.joint_steps,
         joint_lr=step.joint_lr,
         resume_from=str(work / step.resume_from) if step.resume_from else None,
+        vision_from=str(work / step.vision_from) if step.vision_from else None,
         patch_px=step.patch_px,
-        threads=threads,
+        threads=threads or step.threads,
     )
     if scale >= 1.0:
         return config
@@ -212,16 +219,17 @@ def plan_lines(work: Path, scale: float = 1.0) -> list[str]:
 def reproduce(
     work_dir: str = DEFAULT_WORK_DIR,
     workers: int = 2,
-    threads: int = 2,
+    threads: int | None = None,
     scale: float = 1.0,
     echo: Callable[[str], None] = print,
 ) -> Path:
-    """Run the steps not yet done; returns the final model folder."""
+    """Run the steps not yet done; returns the final model folder. ``threads`` None: each run on
+    the thread count it was recorded with (the weights bit for bit)."""
     from doremi_bt.vlm.dataset import generate_scenes
     from doremi_bt.vlm.train import train
 
     check_scale(scale)
-    for name, value in (("workers", workers), ("threads", threads)):
+    for name, value in (("workers", workers), ("threads", 1 if threads is None else threads)):
         if not isinstance(value, int) or value < 1:
             raise ConfigError(f"{name}={value!r}; accepted: an integer >= 1")
     work = Path(work_dir)
