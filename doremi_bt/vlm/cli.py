@@ -139,7 +139,7 @@ def add_commands(subparsers: Any) -> None:
 
     reproduce = commands.add_parser(
         "reproduce",
-        help="the bundled arm weights' whole recipe (4 scene sets, 6 training runs; ~3.5 h on 2 cores)",
+        help="the bundled arm weights' whole recipe (4 scene sets, 7 training runs; ~3 h on 2 cores)",
     )
     reproduce.add_argument("--work-dir", default=DEFAULT_WORK_DIR, help="where the sets and models go")
     reproduce.add_argument("--workers", type=int, default=2, help="processes rendering the scene sets")
