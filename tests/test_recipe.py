@@ -50,6 +50,20 @@ def test_each_run_keeps_its_recorded_thread_count_unless_told(tmp_path):
     assert recipe.train_config(first, tmp_path, 1.0).vision_from == str(tmp_path / "tower")
 
 
+def test_a_step_made_on_another_thread_count_is_not_taken_for_the_recorded_one(tmp_path):
+    from dataclasses import asdict
+
+    tower = next(s for s in recipe.STEPS if isinstance(s, recipe.TrainStep) and s.out == "tower")
+    made = asdict(recipe.train_config(tower, tmp_path, 1.0, threads=1))  # recorded: 2 threads
+    (tmp_path / "tower").mkdir()
+    (tmp_path / "tower" / "training.json").write_text(json.dumps({"stage": "done", "train": made}))
+    with pytest.raises(
+        ConfigError, match=r"\(threads=1 where it has 2\); accepted: the --scale and --threads"
+    ):
+        recipe.step_done(tower, tmp_path, 1.0)
+    assert recipe.step_done(tower, tmp_path, 1.0, threads=1)  # the count it was made with
+
+
 def test_a_shrunk_run_makes_a_loadable_detector_and_a_second_run_skips_every_step(tmp_path, capsys):
     from doremi_bt.vlm.detector import Blip2Detector, DetectorOptions
 
@@ -77,7 +91,10 @@ def test_a_shrunk_run_makes_a_loadable_detector_and_a_second_run_skips_every_ste
 
     # The shrunk sets and models are never taken for the recorded recipe's, nor overwritten.
     before = (work / "train.npz").stat().st_mtime_ns
-    with pytest.raises(ConfigError, match=r"train.npz' was made with other arguments .* at scale 1;"):
+    with pytest.raises(
+        ConfigError,
+        match=r"train.npz' was made with other arguments .* at scale 1 \(scenes=13 where it has 26000, .*\); accepted",
+    ):
         recipe.reproduce(str(work), scale=1.0)
     assert main(["detector", "reproduce", "--work-dir", str(work), "--plan"]) == 2
     assert (work / "train.npz").stat().st_mtime_ns == before

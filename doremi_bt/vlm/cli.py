@@ -315,7 +315,7 @@ def _reproduce(args: argparse.Namespace) -> int:
             "\n".join(
                 [
                     f"the bundled weights' recipe in {args.work_dir}:",
-                    *plan_lines(Path(args.work_dir), args.scale),
+                    *plan_lines(Path(args.work_dir), args.scale, args.threads),
                 ]
             )
         )

@@ -94,8 +94,9 @@ STEPS: tuple[SceneSetStep | TrainStep, ...] = (
     TrainStep("vlm8-more", THREE_SETS, 0, 4000, 3e-4, resume_from="vlm8-resumed", patch_px=8, minutes=33),
     TrainStep(FINAL_MODEL, THREE_SETS, 0, 4000, 1e-4, resume_from="vlm8-more", patch_px=8, minutes=32),
 )
-# Settings that may differ between a run and its resumption without changing what it makes.
-RUN_SETTINGS = ("threads", "log_every", "checkpoint_every", "shard")
+# Settings that may differ between a run and its resumption without changing what it makes
+# (threads do change it: torch sums in another order).
+RUN_SETTINGS = ("log_every", "checkpoint_every", "shard")
 PATH_SETTINGS = ("train_set", "heldout_set", "out_dir", "resume_from", "vision_from")  # names compared
 # A record written before a setting existed was made with that setting's default.
 SETTING_DEFAULTS = {
@@ -147,9 +148,10 @@ def train_config(step: TrainStep, work: Path, scale: float, threads: int | None 
     )
 
 
-def step_done(step: SceneSetStep | TrainStep, work: Path, scale: float) -> bool:
-    """Whether the step's output is complete. One made with other arguments (another ``scale``, a
-    run of another recipe in the same folder) is an error, never taken as done nor overwritten."""
+def step_done(step: SceneSetStep | TrainStep, work: Path, scale: float, threads: int | None = None) -> bool:
+    """Whether the step's output is complete. One made with other arguments (another ``scale`` or
+    ``threads``, a run of another recipe in the same folder) is an error, never taken as done nor
+    overwritten."""
     target = work / step.out
     if isinstance(step, SceneSetStep):
         if not target.is_file():
@@ -159,11 +161,18 @@ def step_done(step: SceneSetStep | TrainStep, work: Path, scale: float) -> bool:
         record = _read_json(target / "training.json")
         if record is None or record.get("stage") != "done":
             return False  # absent or cut off: that step runs again
-        made, wanted = dict(record.get("train", {})), asdict(train_config(step, work, scale))
-    if _comparable(made, wanted) != _comparable(wanted, wanted):
+        made, wanted = dict(record.get("train", {})), asdict(train_config(step, work, scale, threads))
+    made_as, wanted_as = _comparable(made, wanted), _comparable(wanted, wanted)
+    differing = [
+        f"{key}={made_as[key]!r} where it has {wanted_as[key]!r}"
+        for key in wanted_as
+        if made_as[key] != wanted_as[key]
+    ]
+    if differing:
         raise ConfigError(
-            f"{str(target)!r} was made with other arguments than this recipe at scale {scale:g}; accepted: "
-            "the --scale it was made with, another --work-dir, or delete it"
+            f"{str(target)!r} was made with other arguments than this recipe at scale {scale:g} "
+            f"({', '.join(differing)}); accepted: "
+            "the --scale and --threads it was made with, another --work-dir, or delete it"
         )
     return True
 
@@ -204,12 +213,12 @@ def check_scale(scale: float) -> None:
         raise ConfigError(f"scale={scale!r}; accepted: a number in (0, 1] (1: the recorded recipe)")
 
 
-def plan_lines(work: Path, scale: float = 1.0) -> list[str]:
+def plan_lines(work: Path, scale: float = 1.0, threads: int | None = None) -> list[str]:
     """One line a step: what it makes, whether it is done, and its measured time."""
     check_scale(scale)
     lines = []
     for number, step in enumerate(STEPS, 1):
-        state = "done" if step_done(step, work, scale) else "to do"
+        state = "done" if step_done(step, work, scale, threads) else "to do"
         lines.append(f"  {number:2d}. {step.out:<16} {state:<6} ~{step.minutes} min")
     total = sum(step.minutes for step in STEPS)
     lines.append(f"  in all ~{total} min on this 2-core machine (docs/vlm.md, The bundled weights)")
@@ -240,10 +249,10 @@ def reproduce(
             f"work folder {work_dir!r} cannot be made ({error.strerror}); accepted: a folder path"
         ) from None
     echo(f"the bundled weights' recipe in {work} (scale {scale:g}):")
-    for line in plan_lines(work, scale):
+    for line in plan_lines(work, scale, threads):
         echo(line)
     for number, step in enumerate(STEPS, 1):
-        if step_done(step, work, scale):
+        if step_done(step, work, scale, threads):
             continue
         start = time.perf_counter()
         echo(f"step {number}: {step.out}")
