@@ -24,27 +24,48 @@ TARGET_POINTS = 10  # a learned detector within this many points of the oracle
 Cases = Mapping[str, tuple[str, Mapping[str, Any]]]
 
 
-def _episode(job: tuple[str, str, str, Mapping[str, Any], int]) -> tuple[str, str, bool, str | None]:
-    case, detector, task, options, seed = job
-    spec = RunSpec(task=task, strategy="doremi", seed=seed, detector=detector, task_options=dict(options))
+Job = tuple[str, str, str, Mapping[str, Any], int, float | None]
+
+
+def _episode(job: Job) -> tuple[str, str, bool, str | None]:
+    case, detector, task, options, seed, time_limit_s = job
+    spec = RunSpec(
+        task=task,
+        strategy="doremi",
+        seed=seed,
+        detector=detector,
+        task_options=dict(options),
+        time_limit_s=time_limit_s,
+    )
     record = run(spec)
     return case, detector, record.success, record.failure_reason
 
 
-def loop_table(cases: Cases, learned: Sequence[str], seeds: int, workers: int, first_seed: int = 0) -> str:
+def loop_table(
+    cases: Cases,
+    learned: Sequence[str],
+    seeds: int,
+    workers: int,
+    first_seed: int = 0,
+    time_limit_s: float | None = None,
+) -> str:
     """Run every case with each learned detector and the oracle over ``seeds`` seeds from
-    ``first_seed``; the table and each learned detector's failure reasons, as text."""
+    ``first_seed`` (``time_limit_s`` None: each task's own limit); the table and each learned
+    detector's failure reasons, as text."""
     detectors = (*learned, "oracle")
     chosen = range(first_seed, first_seed + seeds)
-    jobs = [(c, d, t, o, s) for c, (t, o) in cases.items() for d in detectors for s in chosen]
+    jobs: list[Job] = [
+        (c, d, t, o, s, time_limit_s) for c, (t, o) in cases.items() for d in detectors for s in chosen
+    ]
     start = time.perf_counter()
     with ProcessPoolExecutor(workers) as pool:
         results = list(pool.map(_episode, jobs))
     wins = Counter((c, d) for c, d, ok, _ in results if ok)
     reasons = Counter((d, c, r) for c, d, ok, r in results if not ok and d != "oracle")
     took = time.perf_counter() - start
+    limit = f", time limit {time_limit_s:g} s" if time_limit_s is not None else ""
     lines = [
-        f"DoReMi, seeds {chosen[0]}..{chosen[-1]}; {len(results)} episodes in {took:.0f} s",
+        f"DoReMi, seeds {chosen[0]}..{chosen[-1]}{limit}; {len(results)} episodes in {took:.0f} s",
         "| case | " + " | ".join(detectors) + f" | gap to the oracle [points] | within {TARGET_POINTS} |",
         "|---|" + "---|" * (len(detectors) + 2),
     ]
@@ -80,14 +101,17 @@ def loop_main(cases: Cases, description: str, default_detectors: str) -> None:
     parser.add_argument("--seeds", type=int, default=10)
     parser.add_argument("--first-seed", type=int, default=0, help="the seeds run are first-seed onwards")
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--time-limit", type=float, default=None, help="sim seconds (default: each task's)")
     args = parser.parse_args()
     if args.seeds < 1 or args.workers < 1 or args.first_seed < 0:
         parser.error("--seeds and --workers take integers >= 1, --first-seed an integer >= 0")
+    if args.time_limit is not None and not 0 < args.time_limit <= 3600:
+        parser.error(f"--time-limit takes sim seconds in (0, 3600], got {args.time_limit:g}")
     detectors = [d.strip() for d in args.detector.split(";") if d.strip()]
     if not detectors:
         parser.error("--detector names no detector")
     try:
-        print(loop_table(cases, detectors, args.seeds, args.workers, args.first_seed))
+        print(loop_table(cases, detectors, args.seeds, args.workers, args.first_seed, args.time_limit))
     except DoremiError as error:
         print(f"{parser.prog}: error: {error}", file=sys.stderr)
         sys.exit(2)

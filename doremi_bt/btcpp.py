@@ -40,7 +40,7 @@ LEAF_MODELS: dict[str, tuple[str, tuple[str, ...]]] = {
     "ConstraintHolds": ("Condition", ("constraint", "step")),
     "SuccessCheck": ("Condition", ("constraints", "step", "source")),
     "ReplanAfterStep": ("Action", ("constraints", "step", "source")),
-    "Replan": ("Action", ("source", "describe_scene")),
+    "Replan": ("Action", ("source", "describe_scene", "describe_scene_on_failure")),
     "ReplanTimer": ("Action", ("period_s",)),
     "AwaitAnswers": ("Action", ("until_s",)),
 }
@@ -83,7 +83,8 @@ def leaf_ports(leaf: Behaviour) -> tuple[str, dict[str, str]]:
         ports = {"constraints": _texts(leaf.constraints), "step": _step_of(leaf.skill)}
         return "ReplanAfterStep", {**ports, "source": leaf.source}
     if isinstance(leaf, Replan):
-        return "Replan", {"source": leaf.source, "describe_scene": str(leaf.describe_scene).lower()}
+        flags = {name: str(getattr(leaf, name)).lower() for name in LEAF_MODELS["Replan"][1][1:]}
+        return "Replan", {"source": leaf.source, **flags}
     if isinstance(leaf, ReplanTimer):
         return "ReplanTimer", {"period_s": f"{leaf.period_s:g}"}
     if isinstance(leaf, AwaitAnswers):

@@ -28,7 +28,7 @@ from doremi_bt.errors import ConfigError, DoremiError
 from doremi_bt.events import EventLog
 from doremi_bt.facts import sentence_key
 from doremi_bt.history import History, Violation
-from doremi_bt.no_progress import NoProgressGuard
+from doremi_bt.no_progress import NoProgressGuard, progress_note
 from doremi_bt.plan import Constraint, Feedback, Step, render_action, render_plan
 from doremi_bt.planner import Planner, rollout
 from doremi_bt.record import EpisodeRecord, RecordBuilder
@@ -346,9 +346,7 @@ class Episode:
             )
         if repeats < 2:
             return ()
-        return (
-            Feedback(f"{action} {last.outcome} {repeats} times in a row with nothing changed", "Progress"),
-        )
+        return (progress_note(action, last.outcome, repeats),)
 
     def _judge(self, constraint: str) -> dict[str, Any]:
         """What the world says of a violation: its latency from the change that made the constraint

@@ -17,6 +17,21 @@ from typing import Any
 from doremi_bt.plan import Feedback
 
 _STEP_INDEX = re.compile(r"\(\d+\)\s*")  # "(12) Pick the red block" names the same step as "(3) ..."
+PROGRESS_SOURCE = "Progress"
+_NOTE = re.compile(r"^(?P<action>.+) (?P<outcome>\w+) (?P<repeats>\d+) times in a row with nothing changed$")
+
+
+def progress_note(action: str, outcome: str, repeats: int) -> Feedback:
+    """What the planner is told of a step ending the same way again: "[Progress: Place the red
+    block on the table failed 2 times in a row with nothing changed]"."""
+    return Feedback(f"{action} {outcome} {repeats} times in a row with nothing changed", PROGRESS_SOURCE)
+
+
+def stalled_actions(feedback: Sequence[Feedback], outcome: str = "failed") -> set[str]:
+    """The actions the feedback's progress notes say ended as ``outcome`` again with nothing
+    changed ("Place the red block on the table"); a planner reads them to try something else."""
+    notes = (_NOTE.match(item.text) for item in feedback if item.source == PROGRESS_SOURCE)
+    return {note["action"] for note in notes if note is not None and note["outcome"] == outcome}
 
 
 class NoProgressGuard:

@@ -96,15 +96,24 @@ class Replan(ContextNode):
     """Ticked when the plan subtree has failed: report why to the planner and swap in a new plan.
 
     The feedback is the violated constraints ("[Detector feedback: the red block is not on the
-    brown block]"), else the failed step, else (a periodic timer ran out) nothing but, with
-    ``describe_scene``, a scene description from the detector.
+    brown block]"), else the failed step, else (a periodic timer ran out) nothing; with
+    ``describe_scene`` a scene description from the detector follows. A step that failed by itself
+    gets one too (``describe_scene_on_failure``): its failure says the belief is wrong somewhere,
+    often outside the step's own constraints (a pick refused because another block is held).
     """
 
-    def __init__(self, name: str = "Replan", describe_scene: bool = False, source: str = "detector") -> None:
+    def __init__(
+        self,
+        name: str = "Replan",
+        describe_scene: bool = False,
+        source: str = "detector",
+        describe_scene_on_failure: bool = True,
+    ) -> None:
         super().__init__(name)
         if source not in SOURCES:
             raise ConfigError(f"feedback source must be one of {SOURCES}, got {source!r}")
         self.describe_scene = describe_scene
+        self.describe_scene_on_failure = describe_scene_on_failure
         self.source = source
 
     def update(self) -> Status:
@@ -118,7 +127,8 @@ class Replan(ContextNode):
         if not feedback and last is not None and last.outcome == "failed":
             reason = "step failed"
             feedback.append(failed_step_feedback(context))
-        scene = describe_scene(context, self.source) if self.describe_scene else None
+        look = self.describe_scene or (self.describe_scene_on_failure and reason == "step failed")
+        scene = describe_scene(context, self.source) if look else None
         if not reason:
             reason = "periodic"
             # Without a scene description the planner must still hear what the cut-off step left.

@@ -5,6 +5,15 @@ feedback — never from the simulator. It keeps a belief of where each block res
 table at first), applies each step's expected effect, and corrects the belief with the facts the
 feedback states. Constraints follow the paper: a pick keeps "The robot is holding X", a place adds
 "the X is on the Y", and both keep the part of the tower already built.
+
+A step the feedback's progress note says ended the same way again with nothing changed is not
+proposed a third time; what the belief got wrong is what is held (the detector misreads the cup):
+- a place that keeps failing: the cup is empty (one hovering over a block looks like holding it),
+  so the block is picked anew; that moves the arm, and a pick of a block already held succeeds;
+- a pick that keeps failing: the cup holds another block, taken to be the one last picked and not
+  placed since, which is put on the table;
+- a pick that keeps succeeding while the detector reads the cup empty: the block is held, as the
+  pick says, and the plan goes on from there.
 """
 
 from __future__ import annotations
@@ -15,7 +24,8 @@ from dataclasses import dataclass, field
 
 from doremi_bt.errors import PlannerError
 from doremi_bt.facts import Fact, parse_fact
-from doremi_bt.plan import Constraint, Feedback, Step
+from doremi_bt.no_progress import stalled_actions
+from doremi_bt.plan import Constraint, Feedback, Step, render_action
 from doremi_bt.planner import ExecutedStep
 
 TABLE = "table"
@@ -96,19 +106,36 @@ class RulePlanner:
     ) -> Step | None:
         goal = parse_instruction(task)
         belief = self.belief(goal, history, feedback)
+        # Only the step after the executed ones answers the notes: a rollout's later steps are
+        # planned for a world in which this one worked.
+        rollout = any(e.outcome == "planned" for e in history)
+        failing = set() if rollout else stalled_actions(feedback, "failed")
+        for block in () if rollout else belief.blocks:
+            if render_action(self._pick(block, [])) in stalled_actions(feedback, "succeeded"):
+                belief.apply_fact(Fact("holding", (block,)))
         for level, (obj, below) in enumerate(goal):
             if belief.support.get(obj) == below:
                 continue
             built = [Fact("on", g) for g in goal[:level] if belief.support.get(g[0]) == g[1]]
             blockers = belief.above(obj) + (belief.above(below) if below in belief.blocks else [])
             if belief.held is not None and (belief.held != obj or blockers):
-                return self._place(belief.held, TABLE, built)
-            if blockers:
-                return self._pick(blockers[0], built)
-            if belief.held == obj:
-                return self._place(obj, below, built)
-            return self._pick(obj, built)
+                step = self._place(belief.held, TABLE, built)
+            elif blockers:
+                step = self._pick(blockers[0], built)
+            elif belief.held == obj:
+                step = self._place(obj, below, built)
+            else:
+                step = self._pick(obj, built)
+            return self._instead_of_stalled(step, built, history) if render_action(step) in failing else step
         return None
+
+    @classmethod
+    def _instead_of_stalled(cls, step: Step, built: list[Fact], history: Sequence[ExecutedStep]) -> Step:
+        """What to do instead of a step that failed again with nothing changed (module doc)."""
+        if step.skill == "place":
+            return cls._pick(step.args[0], built)
+        held = _last_picked(history)
+        return cls._place(held, TABLE, built) if held is not None and held != step.args[0] else step
 
     @staticmethod
     def belief(
@@ -142,6 +169,14 @@ class RulePlanner:
 
     def __repr__(self) -> str:
         return "RulePlanner()"
+
+
+def _last_picked(history: Sequence[ExecutedStep]) -> str | None:
+    """The block the history last picked and has not placed since, if any."""
+    for entry in reversed(history):
+        if entry.outcome == "succeeded" and entry.step.skill in ("pick", "place") and entry.step.args:
+            return entry.step.args[0] if entry.step.skill == "pick" else None
+    return None
 
 
 def _apply_feedback(belief: Belief, feedback: Sequence[Feedback]) -> None:

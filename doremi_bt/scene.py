@@ -4,7 +4,8 @@ A detector answers each describable sentence on its own, so it can read "the red
 brown block" and "the red block is on the green block" both Yes, or a block both held and on the
 table. No world holds both, and a planner told both acts on the wrong one (Inner Monologue's rule
 planner unstacks a correctly placed block again at every step end). Of the sentences read true
-that place the same object (held, on something, in something), only the most probable is kept.
+that place the same object (held, on something, in something), only the most probable is kept;
+then, as the robot holds one thing at a time, only the most probable "holding" left.
 """
 
 from __future__ import annotations
@@ -27,11 +28,22 @@ def located_object(constraint: Constraint) -> str | None:
     return fact.args[0].lower()
 
 
+def _predicate(constraint: Constraint) -> str | None:
+    fact = parse_fact(constraint.text)
+    return fact.predicate if fact is not None else None
+
+
+def _all_but_likeliest(pairs: list[tuple[Constraint, Verdict]], indices: list[int]) -> set[int]:
+    likeliest = max(indices, key=lambda i: pairs[i][1].probability or 0.0)  # the first of a tie
+    return {i for i in indices if i != likeliest}
+
+
 def consistent_scene(seen: Iterable[tuple[Constraint, Verdict]]) -> list[tuple[Constraint, bool]]:
-    """``(sentence, holds)`` per sentence, in order, with at most one place per object: among an
-    object's sentences read true, the one of highest probability holds and the rest are dropped
-    to False. Verdicts without a probability (an oracle's) are taken as they are: a detector that
-    gives none gives no way to choose."""
+    """``(sentence, holds)`` per sentence, in order, with at most one place per object and one
+    object held: among an object's sentences read true, the one of highest probability holds and
+    the rest are dropped to False; then among the "holding" sentences still true, likewise.
+    Verdicts without a probability (an oracle's) are taken as they are: a detector that gives none
+    gives no way to choose."""
     pairs = list(seen)
     places: dict[str, list[int]] = {}  # object -> indices of its places read true, with a probability
     for index, (constraint, verdict) in enumerate(pairs):
@@ -40,8 +52,15 @@ def consistent_scene(seen: Iterable[tuple[Constraint, Verdict]]) -> list[tuple[C
             places.setdefault(subject, []).append(index)
     dropped: set[int] = set()
     for indices in places.values():
-        likeliest = max(indices, key=lambda i: pairs[i][1].probability or 0.0)  # the first of a tie
-        dropped.update(i for i in indices if i != likeliest)
+        dropped |= _all_but_likeliest(pairs, indices)
+    held = [
+        i
+        for indices in places.values()
+        for i in indices
+        if i not in dropped and _predicate(pairs[i][0]) == "holding"
+    ]
+    if held:
+        dropped |= _all_but_likeliest(pairs, sorted(held))
     return [
         (constraint, verdict.satisfied and i not in dropped) for i, (constraint, verdict) in enumerate(pairs)
     ]

@@ -116,7 +116,8 @@ def test_a_failed_step_reports_only_what_the_detector_says_not_the_suction_cup()
     assert replan["reason"] == "step failed"
     failed = [e for e in episode.events.of_kind("skill_ended") if e["outcome"] == "failed"]
     assert failed and all("sensed" not in e for e in failed)  # no side channel from the simulator
-    (feedback,) = replan["feedback"]
+    feedback, scene = replan["feedback"]  # the step's constraints, then the whole scene, as the detector sees
+    assert scene.startswith("[Scene description: the robot is holding ") and "not holding" not in scene
     assert "(2) Place the red block on the brown block did not succeed" in feedback
     # Wrong, but what the detector said: the cup reaches the planner only through a detector route
     # (--detector holding=suction,*=vlm; tests/test_failed_step_feedback.py).

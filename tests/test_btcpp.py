@@ -159,7 +159,7 @@ def test_btcpp_xml_declares_every_leaf_with_its_ports_for_groot2():
     assert declared == {
         "Skill": ("Action", ["skill", "args", "step"]),
         "ConstraintHolds": ("Condition", ["constraint", "step"]),
-        "Replan": ("Action", ["source", "describe_scene"]),
+        "Replan": ("Action", ["source", "describe_scene", "describe_scene_on_failure"]),
     }
     for element in tree.iter():
         if element.tag in declared:

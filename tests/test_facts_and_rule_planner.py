@@ -100,3 +100,48 @@ def test_pick_place_instruction():
 def test_unknown_instruction_says_what_is_accepted():
     with pytest.raises(PlannerError, match="Stack blocks in the order of"):
         RulePlanner().next_step("make me a sandwich", (), ())
+
+
+def _stalled(action, outcome):
+    return Feedback(f"{action} {outcome} 2 times in a row with nothing changed", "Progress")
+
+
+def test_a_stalled_pick_puts_down_the_block_last_picked_and_then_picks_again():
+    steps = rollout(RulePlanner(), STACK, (), (), 20)  # pick red, place red on brown, pick green, ...
+    history = [ExecutedStep(steps[0], "succeeded"), ExecutedStep(steps[1], "succeeded")]
+    history += [ExecutedStep(steps[2], "succeeded"), ExecutedStep(steps[3], "aborted")]
+    # The tower fell; green is read as not held, but the cup still holds it: picking red fails.
+    refused = ExecutedStep(steps[0], "failed")
+    said = Feedback("the robot is not holding green block, the red block is not on the brown block")
+    # The first failure is retried as it was; the note changes the plan's first step only.
+    assert plan_texts([*history, refused], (said,))[0].startswith("Pick the red block")
+    texts = plan_texts([*history, refused, refused], (said, _stalled("Pick the red block", "failed")))
+    assert texts[0].startswith("Place the green block on the table")
+    assert texts[1].startswith("Pick the red block")
+    # Nothing picked and not placed since: no guess, the step stays.
+    lone = plan_texts([ExecutedStep(steps[0], "failed")] * 2, (_stalled("Pick the red block", "failed"),))
+    assert lone[0].startswith("Pick the red block")
+
+
+def test_a_pick_that_keeps_succeeding_is_believed_over_a_detector_reading_the_cup_empty():
+    steps = rollout(RulePlanner(), STACK, (), (), 20)
+    said = Feedback("the robot is not holding red block")
+    history = [ExecutedStep(steps[0], "succeeded", (said,))] * 2
+    assert plan_texts(history, (said,))[0].startswith("Pick the red block")
+    texts = plan_texts(history, (said, _stalled("Pick the red block", "succeeded")))
+    assert texts[0].startswith("Place the red block on the brown block")
+
+
+def test_a_stalled_place_grasps_the_block_anew():
+    steps = rollout(RulePlanner(), STACK, (), (), 20)
+    said = Feedback(
+        "(2) Place the red block on the brown block did not succeed, the robot is holding red block"
+    )
+    history = [
+        ExecutedStep(steps[0], "succeeded"),
+        ExecutedStep(steps[1], "failed"),
+        ExecutedStep(steps[1], "failed"),
+    ]
+    assert plan_texts(history[:2], (said,))[0].startswith("Place the red block on the brown block")
+    texts = plan_texts(history, (said, _stalled("Place the red block on the brown block", "failed")))
+    assert texts[:2] == plan_texts()[:2]  # pick red, then place it: the plan from the start

@@ -158,7 +158,8 @@ def test_a_fall_reaches_the_planner_through_the_detector():
         episode.world.close()
     (replan, *_) = episode.events.of_kind("replan")
     assert knocked and replan["reason"] in ("step failed", "violation")
-    (feedback,) = replan["feedback"]
+    feedback, *scene = replan["feedback"]
     assert "the robot is not standing" in feedback
+    assert [s.startswith("[Scene description:") for s in scene] == [replan["reason"] == "step failed"]
     ended = episode.events.of_kind("skill_ended")
     assert ended and all("sensed" not in e for e in ended)

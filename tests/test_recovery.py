@@ -210,3 +210,49 @@ def test_disturbances_that_cannot_happen_are_recorded_as_skipped():
     assert skipped["drop"] == "green block was not held (held: nothing)"
     assert skipped["knock"].startswith("the episode ended at 5.00 s")
     assert record.success  # a skipped disturbance changes nothing
+
+
+class _HoverMisread(SymbolicOracle):
+    """The oracle, but an empty cup over the table reads as holding the red block (the learned
+    detector's misread of a cup hovering just above a block)."""
+
+    def judge(self, state, fact):
+        if fact.predicate == "holding" and fact.args == ("red block",) and state.held is None:
+            return fact.negated is False
+        return super().judge(state, fact)
+
+
+def test_a_place_that_keeps_failing_on_a_misread_hold_is_replaced_by_a_fresh_grasp():
+    # Red drops mid-carry; the detector still reads it held, so the place fails at once, again.
+    world = SymbolicWorld(colors=("brown", "red"))
+    world.schedule(1.3, "drop", "red block")
+    task = "Stack blocks in the order of brown and red"
+    episode = make_symbolic_episode(
+        RulePlanner(),
+        world=world,
+        task=task,
+        detector=_HoverMisread(),
+        goal_check=lambda w: stacked_in_order(w, ORDER[:2]),
+    )
+    record = episode.run()
+    labels = [line.split(": ")[0] for line in record.steps]
+    fails = [s for s in record.steps if "failed" in s]
+    assert len(fails) == 2 and all("Place the red block on the brown block" in s for s in fails)
+    regrasp = episode.events.of_kind("replan")[-1]
+    assert "[Progress: Place the red block on the brown block failed 2 times" in " ".join(regrasp["feedback"])
+    assert regrasp["plan"].splitlines()[0].split(",")[0].endswith("Pick the red block")
+    assert record.success, (labels, record.failure_reason)
+
+
+def test_a_pick_refused_for_another_held_block_hears_the_scene_and_puts_that_block_down():
+    world = SymbolicWorld()
+    world.held, world.support = "green block", {"brown block": "table", "red block": "table"}
+    task = "Stack blocks in the order of brown and red"
+    episode = make_symbolic_episode(RulePlanner(), world=world, task=task)
+    record = episode.run()
+    first = episode.events.of_kind("replan")[0]
+    assert first["reason"] == "step failed"
+    assert first["feedback"][0].startswith("[Detector feedback: (1) Pick the red block did not succeed")
+    assert "the robot is holding green block" in first["feedback"][1]  # the scene, not the step, says so
+    assert first["plan"].splitlines()[0].startswith("(2) Place the green block on the table")
+    assert record.success and record.replans == 1

@@ -59,3 +59,19 @@ def test_the_scene_description_the_planner_reads_places_each_block_once():
         "the red block is on the brown block, the green block is on the table, "
         "the brown block is on the table, there is no obstacle in front"
     )
+
+
+def test_the_robot_holds_one_thing_the_likeliest_of_the_holdings_left():
+    sentences = [
+        "The robot is holding red block",
+        "The robot is holding blue block",
+        "The blue block is on the table",
+        "The robot is holding green block",
+    ]
+    seen = [
+        (Constraint(s), Verdict(p >= 0.5, p)) for s, p in zip(sentences, (0.7, 0.9, 0.95, 0.6), strict=True)
+    ]
+    # blue is likelier on the table than held; of the holdings left, red beats green
+    assert [held for _, held in consistent_scene(seen)] == [True, False, True, False]
+    oracle = [(Constraint(s), Verdict(True)) for s in sentences[:2]]  # no probabilities: taken as given
+    assert [held for _, held in consistent_scene(oracle)] == [True, True]
