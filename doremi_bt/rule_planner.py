@@ -4,7 +4,8 @@ It plans only from what a language model would see — the instruction, the hist
 feedback — never from the simulator. It keeps a belief of where each block rests (all on the
 table at first), applies each step's expected effect, and corrects the belief with the facts the
 feedback states. Constraints follow the paper: a pick keeps "The robot is holding X", a place adds
-"the X is on the Y", and both keep the part of the tower already built.
+"the X is on the Y", and both keep the part of the tower already built. A pile in the way is
+cleared from its top (a pick lands on the topmost block).
 
 A step the feedback's progress note says ended the same way again with nothing changed is not
 proposed a third time; what the belief got wrong is what is held (the detector misreads the cup):
@@ -47,6 +48,15 @@ class Belief:
 
     def above(self, obj: str) -> list[str]:
         return sorted(b for b, s in self.support.items() if s == obj)
+
+    def top_of(self, obj: str) -> str:
+        """The block at the top of the pile on ``obj`` (``obj`` itself when nothing rests on it):
+        a pile is cleared from the top, as a pick lands on the topmost block."""
+        seen = {obj}
+        while (upper := self.above(obj)) and upper[0] not in seen:  # a loop of misread "on"s ends
+            obj = upper[0]
+            seen.add(obj)
+        return obj
 
     def apply_step(self, step: Step) -> None:
         if step.skill == "pick" and step.args:
@@ -121,7 +131,7 @@ class RulePlanner:
             if belief.held is not None and (belief.held != obj or blockers):
                 step = self._place(belief.held, TABLE, built)
             elif blockers:
-                step = self._pick(blockers[0], built)
+                step = self._pick(belief.top_of(blockers[0]), built)
             elif belief.held == obj:
                 step = self._place(obj, below, built)
             else:

@@ -145,3 +145,17 @@ def test_a_stalled_place_grasps_the_block_anew():
     assert plan_texts(history[:2], (said,))[0].startswith("Place the red block on the brown block")
     texts = plan_texts(history, (said, _stalled("Place the red block on the brown block", "failed")))
     assert texts[:2] == plan_texts()[:2]  # pick red, then place it: the plan from the start
+
+
+def test_a_pile_on_a_block_to_free_is_cleared_from_the_top():
+    # Green was set on brown and red on green: brown must be freed, red (the top) first.
+    scene = Feedback(
+        "the green block is on the brown block, the red block is on the green block", "Scene description"
+    )
+    texts = [render_step(s) for s in rollout(RulePlanner(), STACK, (), (scene,), 20)]
+    assert texts[0].startswith("Pick the red block") and texts[1].startswith(
+        "Place the red block on the table"
+    )
+    assert texts[2].startswith("Pick the green block") and texts[3].startswith(
+        "Place the green block on the table"
+    )
