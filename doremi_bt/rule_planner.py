@@ -118,10 +118,11 @@ class RulePlanner:
         belief = self.belief(goal, history, feedback)
         # Only the step after the executed ones answers the notes: a rollout's later steps are
         # planned for a world in which this one worked.
-        rollout = any(e.outcome == "planned" for e in history)
-        failing = set() if rollout else stalled_actions(feedback, "failed")
-        for block in () if rollout else belief.blocks:
-            if render_action(self._pick(block, [])) in stalled_actions(feedback, "succeeded"):
+        in_rollout = any(e.outcome == "planned" for e in history)
+        failing = set() if in_rollout else stalled_actions(feedback, "failed")
+        succeeding = set() if in_rollout else stalled_actions(feedback, "succeeded")
+        for block in belief.blocks:
+            if render_action(self._pick(block, [])) in succeeding:
                 belief.apply_fact(Fact("holding", (block,)))
         for level, (obj, below) in enumerate(goal):
             if belief.support.get(obj) == below:
