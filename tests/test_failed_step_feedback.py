@@ -83,3 +83,22 @@ def test_the_suction_cup_speaks_only_through_a_holding_route(empty_cup_world):
     assert failed_step_feedback(fused).text == (
         f"{LABEL} did not succeed, the robot is not holding red block, the red block is on the brown block"
     )
+
+
+@pytest.mark.parametrize("describe", [True, False])
+def test_the_replan_node_adds_the_scene_to_a_failed_steps_feedback_unless_told_not_to(describe):
+    from doremi_bt.replan import Replan
+    from doremi_bt.symbolic import SymbolicOracle, SymbolicWorld
+
+    world = SymbolicWorld(colors=("brown", "red"))
+    world.support["red block"] = "brown block"
+    context = BareContext(SymbolicOracle(), world=world)
+    fail_the_place(context)
+    node = Replan(describe_scene_on_failure=describe)
+    node.setup(context=context)
+    node.tick_once()
+    ((feedback, reason, recovery),) = context.replans
+    assert reason == "step failed" and recovery
+    assert feedback[0].render().startswith(f"[Detector feedback: {LABEL} did not succeed")
+    scenes = [f.render() for f in feedback[1:]]
+    assert scenes == (["[Scene description: the red block is on the brown block]"] if describe else [])
