@@ -13,7 +13,8 @@ A step whose output is already complete (a scene set on disk; a model folder who
 starts again at the step it was in (a scene set is written under another name and renamed when
 complete). One made with other arguments (a shrunk run's in the same folder) is an error, never
 taken as done. The loop frames come from DoReMi episodes run by today's code, so a set drawn again
-is the same only while the episodes are, and the weights with it. ``scale``
+is the same only while the episodes are, and the weights with it (they changed on 2026-12-25,
+when a failed step began to get a scene description: docs/vlm.md, *The bundled weights*). ``scale``
 shrinks every set and every stage's steps (a smoke run of the whole chain in minutes; the tests use
 it).
 """
