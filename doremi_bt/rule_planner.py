@@ -124,20 +124,34 @@ class RulePlanner:
         for block in belief.blocks:
             if render_action(self._pick(block, [])) in succeeding:
                 belief.apply_fact(Fact("holding", (block,)))
+        planned = self._step(goal, belief)
+        if planned is None:
+            return None
+        step, built = planned
+        return self._instead_of_stalled(step, built, history) if render_action(step) in failing else step
+
+    @classmethod
+    def _step(cls, goal: list[tuple[str, str]], belief: Belief) -> tuple[Step, list[Fact]] | None:
+        """The next step by the belief alone, with the built part of the tower it keeps."""
+        base = goal[0][1]
+        if belief.support.get(base) in belief.blocks:
+            # The tower's base rests on another of its blocks: its pile comes down first, or the
+            # levels built on it are taken off and rebuilt in turn without end.
+            if belief.held is not None:
+                return cls._place(belief.held, TABLE, []), []
+            return cls._pick(belief.top_of(base), []), []
         for level, (obj, below) in enumerate(goal):
             if belief.support.get(obj) == below:
                 continue
             built = [Fact("on", g) for g in goal[:level] if belief.support.get(g[0]) == g[1]]
             blockers = belief.above(obj) + (belief.above(below) if below in belief.blocks else [])
             if belief.held is not None and (belief.held != obj or blockers):
-                step = self._place(belief.held, TABLE, built)
-            elif blockers:
-                step = self._pick(belief.top_of(blockers[0]), built)
-            elif belief.held == obj:
-                step = self._place(obj, below, built)
-            else:
-                step = self._pick(obj, built)
-            return self._instead_of_stalled(step, built, history) if render_action(step) in failing else step
+                return cls._place(belief.held, TABLE, built), built
+            if blockers:
+                return cls._pick(belief.top_of(blockers[0]), built), built
+            if belief.held == obj:
+                return cls._place(obj, below, built), built
+            return cls._pick(obj, built), built
         return None
 
     @classmethod

@@ -159,3 +159,17 @@ def test_a_pile_on_a_block_to_free_is_cleared_from_the_top():
     assert texts[2].startswith("Pick the green block") and texts[3].startswith(
         "Place the green block on the table"
     )
+
+
+def test_a_tower_standing_on_the_block_meant_for_its_top_is_taken_down_first():
+    # brown, red, green stand on blue, which the goal puts on top: clear blue's pile from the top.
+    four = "Stack blocks in the order of brown, red, green, and blue"
+    scene = Feedback(
+        "the brown block is on the blue block, the red block is on the brown block, "
+        "the green block is on the red block",
+        "Scene description",
+    )
+    texts = [render_step(s) for s in rollout(RulePlanner(), four, (), (scene,), 30)]
+    picks = [t.split(",")[0] for t in texts if t.startswith("Pick")]
+    assert picks[:3] == ["Pick the green block", "Pick the red block", "Pick the brown block"]
+    assert texts[-1].startswith("Place the blue block on the green block")
