@@ -15,6 +15,7 @@ from typing import Any
 
 from scipy.stats import binomtest
 
+from doremi_bt.cli_input import positive_seconds
 from doremi_bt.errors import DoremiError
 from doremi_bt.runner import RunSpec, run
 
@@ -24,21 +25,10 @@ TARGET_POINTS = 10  # a learned detector within this many points of the oracle
 Cases = Mapping[str, tuple[str, Mapping[str, Any]]]
 
 
-Job = tuple[str, str, str, Mapping[str, Any], int, float | None]
-
-
-def _episode(job: Job) -> tuple[str, str, bool, str | None]:
-    case, detector, task, options, seed, time_limit_s = job
-    spec = RunSpec(
-        task=task,
-        strategy="doremi",
-        seed=seed,
-        detector=detector,
-        task_options=dict(options),
-        time_limit_s=time_limit_s,
-    )
+def _episode(job: tuple[str, RunSpec]) -> tuple[str, str, bool, str | None]:
+    case, spec = job
     record = run(spec)
-    return case, detector, record.success, record.failure_reason
+    return case, spec.detector, record.success, record.failure_reason
 
 
 def loop_table(
@@ -54,8 +44,11 @@ def loop_table(
     detector's failure reasons, as text."""
     detectors = (*learned, "oracle")
     chosen = range(first_seed, first_seed + seeds)
-    jobs: list[Job] = [
-        (c, d, t, o, s, time_limit_s) for c, (t, o) in cases.items() for d in detectors for s in chosen
+    jobs = [
+        (c, RunSpec(task=t, seed=s, detector=d, task_options=dict(o), time_limit_s=time_limit_s))
+        for c, (t, o) in cases.items()
+        for d in detectors
+        for s in chosen
     ]
     start = time.perf_counter()
     with ProcessPoolExecutor(workers) as pool:
@@ -105,12 +98,11 @@ def loop_main(cases: Cases, description: str, default_detectors: str) -> None:
     args = parser.parse_args()
     if args.seeds < 1 or args.workers < 1 or args.first_seed < 0:
         parser.error("--seeds and --workers take integers >= 1, --first-seed an integer >= 0")
-    if args.time_limit is not None and not 0 < args.time_limit <= 3600:
-        parser.error(f"--time-limit takes sim seconds in (0, 3600], got {args.time_limit:g}")
     detectors = [d.strip() for d in args.detector.split(";") if d.strip()]
     if not detectors:
         parser.error("--detector names no detector")
     try:
+        positive_seconds("--time-limit", args.time_limit)
         print(loop_table(cases, detectors, args.seeds, args.workers, args.first_seed, args.time_limit))
     except DoremiError as error:
         print(f"{parser.prog}: error: {error}", file=sys.stderr)

@@ -83,8 +83,11 @@ def leaf_ports(leaf: Behaviour) -> tuple[str, dict[str, str]]:
         ports = {"constraints": _texts(leaf.constraints), "step": _step_of(leaf.skill)}
         return "ReplanAfterStep", {**ports, "source": leaf.source}
     if isinstance(leaf, Replan):
-        flags = {name: str(getattr(leaf, name)).lower() for name in LEAF_MODELS["Replan"][1][1:]}
-        return "Replan", {"source": leaf.source, **flags}
+        return "Replan", {
+            "source": leaf.source,
+            "describe_scene": str(leaf.describe_scene).lower(),
+            "describe_scene_on_failure": str(leaf.describe_scene_on_failure).lower(),
+        }
     if isinstance(leaf, ReplanTimer):
         return "ReplanTimer", {"period_s": f"{leaf.period_s:g}"}
     if isinstance(leaf, AwaitAnswers):

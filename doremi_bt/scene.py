@@ -22,15 +22,16 @@ LOCATING = ("holding", "on", "in")  # predicates whose first argument is where a
 def located_object(constraint: Constraint) -> str | None:
     """The object whose place the sentence states ("red block" of "The red block is on the
     table"), or None when it states none (a path, the robot standing, a negated fact)."""
+    located = _location(constraint)
+    return located[0] if located is not None else None
+
+
+def _location(constraint: Constraint) -> tuple[str, str] | None:
+    """(object, predicate) of a sentence that places an object, else None."""
     fact = parse_fact(constraint.text)
     if fact is None or fact.negated or fact.predicate not in LOCATING or not fact.args:
         return None
-    return fact.args[0].lower()
-
-
-def _predicate(constraint: Constraint) -> str | None:
-    fact = parse_fact(constraint.text)
-    return fact.predicate if fact is not None else None
+    return fact.args[0].lower(), fact.predicate
 
 
 def _all_but_likeliest(pairs: list[tuple[Constraint, Verdict]], indices: list[int]) -> set[int]:
@@ -46,21 +47,19 @@ def consistent_scene(seen: Iterable[tuple[Constraint, Verdict]]) -> list[tuple[C
     gives no way to choose."""
     pairs = list(seen)
     places: dict[str, list[int]] = {}  # object -> indices of its places read true, with a probability
+    holdings: list[int] = []  # the "holding" ones among them
     for index, (constraint, verdict) in enumerate(pairs):
-        subject = located_object(constraint)
-        if subject is not None and verdict.satisfied and verdict.probability is not None:
-            places.setdefault(subject, []).append(index)
+        located = _location(constraint)
+        if located is not None and verdict.satisfied and verdict.probability is not None:
+            places.setdefault(located[0], []).append(index)
+            if located[1] == "holding":
+                holdings.append(index)
     dropped: set[int] = set()
     for indices in places.values():
         dropped |= _all_but_likeliest(pairs, indices)
-    held = [
-        i
-        for indices in places.values()
-        for i in indices
-        if i not in dropped and _predicate(pairs[i][0]) == "holding"
-    ]
+    held = [i for i in holdings if i not in dropped]
     if held:
-        dropped |= _all_but_likeliest(pairs, sorted(held))
+        dropped |= _all_but_likeliest(pairs, held)
     return [
         (constraint, verdict.satisfied and i not in dropped) for i, (constraint, verdict) in enumerate(pairs)
     ]
