@@ -13,9 +13,12 @@ first "Yes" keeps one false positive of a noisy detector from arming the constra
 Constraints the skill ends on purpose (a place releasing its block) stop being watched from then.
 
 A constraint is *established* from the step's start when the step did not set out to achieve it
-(the plan states it holds: a lower pair of the tower while the next block is placed), and from its
-first "Yes" otherwise. A hedged "No" (``Verdict.hedged``: the detector was unsure) does not
-overturn an established constraint, in the watch or in the final check; a sure "No" does.
+(the plan states it holds: a lower pair of the tower while the next block is placed), and
+otherwise from the moment the skill reports it achieved. A hedged "No" (``Verdict.hedged``: the
+detector was unsure) does not overturn an established constraint, in the watch or in the final
+check; a sure "No" does. The skill's report counts as evidence: with the bundled VLM, a block
+that really fell read sure at the place's end every time it was measured, while a third of the
+misreads of a block placed right were unsure (docs/detectors.md, "Hedged answers").
 
 A detector may answer late (``RunContext.latency_s``: a VLM at 1 Hz, a cloud model): a verdict
 then carries the time of the frame it judges, at most one query is awaited per step, and a
@@ -224,6 +227,7 @@ class ConstraintCondition(py_trees.behaviour.Behaviour):  # type: ignore[misc]
         pending = self._pending(skill)
         if self._was_pending and not pending:
             self._since_s = now  # just achieved: the verdicts so far predate it
+            self.monitor.established.add(self.constraint)
         self._was_pending = pending
         if skill is not None and skill.status == Status.SUCCESS and self._final_since_s is None:
             self._final_since_s = now  # the final check needs a frame from the skill's success on

@@ -7,6 +7,7 @@ once those answers would have arrived."""
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from typing import Any
 
 import py_trees
@@ -14,7 +15,9 @@ from py_trees.common import Status
 
 from doremi_bt.clock import TIME_EPSILON_S, Clock
 from doremi_bt.context import SOURCES, ArrivalClock, ReplanRefused, RunContext
+from doremi_bt.detector import Verdict
 from doremi_bt.errors import ConfigError, DoremiError
+from doremi_bt.facts import sentence_key
 from doremi_bt.feedback import (
     scene_feedback,
     step_failure_feedback,
@@ -25,6 +28,8 @@ from doremi_bt.feedback import (
 from doremi_bt.plan import Constraint, Feedback
 from doremi_bt.scene import consistent_scene
 from doremi_bt.skill import SkillLeaf, expected_after, taken_as_holding
+
+JUDGED_HOLDING = Verdict(True, 1.0)  # outranks any reading of the object's other places
 
 
 class ContextNode(py_trees.behaviour.Behaviour):  # type: ignore[misc]
@@ -58,13 +63,26 @@ class ContextNode(py_trees.behaviour.Behaviour):  # type: ignore[misc]
         return Status.RUNNING
 
 
-def describe_scene(context: RunContext, source: str) -> Feedback | None:
+def describe_scene(
+    context: RunContext, source: str, judged: Iterable[tuple[str, bool]] = ()
+) -> Feedback | None:
     """What the detector sees, as the facts it judges true among the world's describable ones,
-    each object in one place (``doremi_bt.scene``: the likeliest of its places read true)."""
+    each object in one place (``doremi_bt.scene``: the likeliest of its places read true).
+
+    ``judged``: ``(sentence, holds)`` the node has already told the planner (a step's constraint
+    taken as holding on a hedged No). A sentence judged holding holds in the description too and
+    places its object, so the two never disagree ("holding red" beside "red on the table" had
+    Inner Monologue's planner pick the held block again, once a tick, to the time limit)."""
     constraints = list(context.scene_constraints())
     if not constraints:
         return None
-    return scene_feedback(consistent_scene(zip(constraints, context.ask(constraints, source), strict=True)))
+    holding = {sentence_key(text) for text, held in judged if held}
+    verdicts = context.ask(constraints, source)
+    seen = [
+        (c, JUDGED_HOLDING if sentence_key(c.text) in holding else v)
+        for c, v in zip(constraints, verdicts, strict=True)
+    ]
+    return scene_feedback(consistent_scene(seen))
 
 
 def failed_step_feedback(context: RunContext) -> Feedback:
@@ -128,7 +146,8 @@ class Replan(ContextNode):
             reason = "step failed"
             feedback.append(failed_step_feedback(context))
         look = self.describe_scene or (self.describe_scene_on_failure and reason == "step failed")
-        scene = describe_scene(context, self.source) if look else None
+        judged = history.latest_verdicts.items() if violated else ()
+        scene = describe_scene(context, self.source, judged) if look else None
         if not reason:
             reason = "periodic"
             # Without a scene description the planner must still hear what the cut-off step left.
@@ -170,7 +189,7 @@ class ReplanAfterStep(ContextNode):
             (c, taken_as_holding(c, v, self.skill)) for c, v in zip(self.constraints, verdicts, strict=True)
         ]
         feedback = [f for f in (success_check_feedback(checked),) if f is not None]
-        scene = describe_scene(context, self.source)
+        scene = describe_scene(context, self.source, ((c.text, held) for c, held in checked))
         if scene is not None:
             feedback.append(scene)
         failed = any(not held for c, held in checked if c in expected)

@@ -129,8 +129,9 @@ def expected_after(constraints: tuple[Constraint, ...], skill: SkillLeaf | None)
 
 def taken_as_holding(constraint: Constraint, verdict: Verdict, skill: SkillLeaf | None) -> bool:
     """A step-end check's judgement of one constraint: a Yes, or a hedged No about a constraint
-    the skill neither set out to achieve nor ended (the plan stated it held throughout;
-    docs/detectors.md "Hedged answers"), as the constraint conditions judge an established one."""
+    the skill did not end and either did not set out to change (the plan stated it held
+    throughout) or reports it achieved (docs/detectors.md "Hedged answers"), as the constraint
+    conditions judge an established one."""
     if verdict.satisfied:
         return True
     if not verdict.hedged:
@@ -138,7 +139,9 @@ def taken_as_holding(constraint: Constraint, verdict: Verdict, skill: SkillLeaf 
     if skill is None:  # no skill to have set out to change it: the plan stated it held
         return True
     fact = parse_fact(constraint.text)
-    return fact not in skill.achieves() and fact not in skill.ended_facts()
+    if fact in skill.ended_facts():
+        return False
+    return fact not in skill.achieves() or fact in skill.achieved_facts()
 
 
 def template_slots(template: str) -> tuple[str, ...]:

@@ -1,6 +1,6 @@
 """Hedged answers: a "No" the detector was unsure of does not overturn a constraint the step
-already takes as holding (one the plan states at the step's start, or one read "Yes" since the
-skill achieved it); a sure "No" does, and a constraint never seen holding gets no such benefit."""
+already takes as holding (one the plan states at the step's start, or one the skill reports it
+achieved); a sure "No" does, and a constraint the skill has yet to achieve gets no such benefit."""
 
 import pytest
 
@@ -30,25 +30,47 @@ def test_a_hedged_no_does_not_overturn_what_the_plan_states_holds(ticks):
     assert [(v.constraint, v.t_s) for v in sure.violations][:1] == [("the brown block is on the table", 0.2)]
 
 
-def test_what_the_skill_achieves_needs_a_yes_before_a_hedged_no_is_forgiven(ticks):
-    # The place achieves "red on brown": read hedged from the release on, never Yes, it fails.
-    never_seen = make_symbolic_episode(
+def _place_asks() -> int:
+    """How many queries ask "red on brown" in the two steps (the place's, to its final check)."""
+    asked = ScriptedDetector()
+    make_symbolic_episode(TWO_STEPS, detector=asked).run()
+    return sum("the red block is on the brown block" in texts for _, texts in asked.calls)
+
+
+PENDING_ASKS = 4  # the place's queries before its release (at 80% of its 1 s) achieves it
+
+
+def test_what_the_skill_reports_achieved_is_established_from_then_on(ticks):
+    # The place achieves "red on brown": read hedged from the release on, never Yes, it holds.
+    unsure = make_symbolic_episode(
         TWO_STEPS, detector=ScriptedDetector({"the red block is on the brown block": [UNSURE] * 99})
     )
-    ticks(never_seen, 80)
-    assert [v.constraint for v in never_seen.violations][:1] == ["the red block is on the brown block"]
-    # One Yes after the release, then hedged Nos up to the final check: it holds.
-    asked = ScriptedDetector()
-    probe = make_symbolic_episode(TWO_STEPS, detector=asked)
-    ticks(probe, 80)
-    place_asks = sum("the red block is on the brown block" in texts for _, texts in asked.calls)
-    pending_asks = 4  # the place's queries before its release (at 80% of its 1 s) achieves it
-    script = [UNSURE] * pending_asks + [True] + [UNSURE] * (place_asks - pending_asks - 1)
-    seen = make_symbolic_episode(
+    ticks(unsure, 80)
+    assert unsure.success and unsure.violations == []
+    # Hedged until the final check, which reads a sure No: the block fell, the place fails.
+    script = [UNSURE] * (_place_asks() - 1) + [SURE_NO] * 99
+    fell = make_symbolic_episode(
         TWO_STEPS, detector=ScriptedDetector({"the red block is on the brown block": script})
     )
-    ticks(seen, 80)
-    assert seen.success and seen.violations == []
+    ticks(fell, 80)
+    violation = fell.violations[0]
+    assert (violation.constraint, violation.step) == (
+        "the red block is on the brown block",
+        "(2) Place the red block on the brown block",
+    )
+
+
+def test_a_skill_that_never_reports_it_achieved_gets_no_benefit(ticks):
+    from doremi_bt.symbolic import SymbolicPlace
+
+    class SilentPlace(SymbolicPlace):  # a custom leaf that does not say when it has placed
+        def achieved_facts(self):
+            return frozenset()
+
+    script = {"the red block is on the brown block": [UNSURE] * 99}
+    episode = make_symbolic_episode(TWO_STEPS, detector=ScriptedDetector(script), skills=[SilentPlace])
+    ticks(episode, 80)
+    assert [v.constraint for v in episode.violations][:1] == ["the red block is on the brown block"]
 
 
 def test_the_replan_hears_a_hedged_no_about_an_established_constraint_as_holding(ticks):
@@ -76,7 +98,10 @@ def test_step_end_checks_judge_hedged_nos_as_the_conditions_do(ticks):
         Constraint("The robot is holding red block"),
     )
     assert taken_as_holding(stated, UNSURE, place) and not taken_as_holding(stated, SURE_NO, place)
-    assert not taken_as_holding(achieved, UNSURE, place) and not taken_as_holding(ended, UNSURE, place)
+    assert taken_as_holding(achieved, UNSURE, place) and not taken_as_holding(achieved, SURE_NO, place)
+    assert not taken_as_holding(ended, UNSURE, place)
+    not_yet = SymbolicPlace("red block", "brown block")  # not released: "red on brown" not achieved
+    assert not taken_as_holding(achieved, UNSURE, not_yet)
     # In the trees: IM's step-end replan and the retry strategy's success check, both unsure of the
     # brown block on the table at every step end, succeed without a recovery.
     for strategy in ("inner-monologue", "retry"):

@@ -75,3 +75,40 @@ def test_the_robot_holds_one_thing_the_likeliest_of_the_holdings_left():
     assert [held for _, held in consistent_scene(seen)] == [True, False, True, False]
     oracle = [(Constraint(s), Verdict(True)) for s in sentences[:2]]  # no probabilities: taken as given
     assert [held for _, held in consistent_scene(oracle)] == [True, True]
+
+
+def test_what_the_node_judged_holding_holds_in_its_scene_description_too():
+    # "holding red" read hedged (0.3) but taken as holding by the step's check; "red on the table"
+    # read Yes. The description must not tell the planner the red block lies on the table.
+    answers = [0.3, 0.0, 0.0, 0.9, 0.97, 0.96, 0.8]
+    alone = describe_scene(_Context(answers), "detector")
+    assert alone is not None and "the red block is on the table" in alone.text
+    judged = describe_scene(_Context(answers), "detector", [("the robot is holding red block", True)])
+    assert judged is not None
+    assert judged.text == (
+        "the robot is holding red block, the green block is on the table, "
+        "the brown block is on the table, there is no obstacle in front"
+    )
+    # judged not holding: the detector's own reading stands
+    unjudged = describe_scene(_Context(answers), "detector", [("The robot is holding red block", False)])
+    assert unjudged == alone
+
+
+def test_inner_monologue_hears_one_story_when_its_check_takes_a_hedged_hold_as_holding(ticks):
+    from doremi_bt.testing import ScriptedDetector, make_symbolic_episode
+
+    plan = """
+(1) Pick the red block, [Constraint: The robot is holding red block],
+(2) Place the red block on the brown block, [Constraint: The robot is holding red block, the red block is on the brown block],
+"""
+    unsure = Verdict(False, 0.3, hedged=True)
+    script = {"The robot is holding red block": [unsure] * 99, "The red block is on the table": [0.9] * 99}
+    detector = ScriptedDetector(
+        {k: [v if isinstance(v, Verdict) else Verdict(True, v) for v in vs] for k, vs in script.items()}
+    )
+    episode = make_symbolic_episode(plan, strategy="inner-monologue", detector=detector)
+    ticks(episode, 40)
+    first = episode.events.of_kind("replan")[0]
+    assert "[Success detector: the robot is holding red block]" in first["feedback"]
+    scene = next(f for f in first["feedback"] if f.startswith("[Scene description"))
+    assert "the robot is holding red block" in scene and "the red block is on the table" not in scene
