@@ -16,9 +16,11 @@ A constraint is *established* from the step's start when the step did not set ou
 (the plan states it holds: a lower pair of the tower while the next block is placed), and
 otherwise from the moment the skill reports it achieved. A hedged "No" (``Verdict.hedged``: the
 detector was unsure) does not overturn an established constraint, in the watch or in the final
-check; a sure "No" does. The skill's report counts as evidence: with the bundled VLM, a block
-that really fell read sure at the place's end every time it was measured, while a third of the
-misreads of a block placed right were unsure (docs/detectors.md, "Hedged answers").
+check; a sure "No" does (``doremi_bt.skill.taken_as_holding``, which the replan's view of the
+step and the baselines' step-end checks share). The skill's report counts as evidence: with the
+bundled VLM, a block that really fell read sure at the place's end every time it was measured,
+while a third of the misreads of a block placed right were unsure (docs/detectors.md, "Hedged
+answers").
 
 A detector may answer late (``RunContext.latency_s``: a VLM at 1 Hz, a cloud model): a verdict
 then carries the time of the frame it judges, at most one query is awaited per step, and a
@@ -44,7 +46,7 @@ from doremi_bt.errors import DoremiError
 from doremi_bt.facts import parse_fact
 from doremi_bt.history import Violation
 from doremi_bt.plan import Constraint
-from doremi_bt.skill import SkillLeaf
+from doremi_bt.skill import SkillLeaf, taken_as_holding, yet_to_achieve
 
 
 class StepMonitor:
@@ -71,7 +73,6 @@ class StepMonitor:
         self.last_query_s: float | None = None  # [s] frame time of the latest query asked
         self.next_due_s: float | None = None  # [s] sim time of the next periodic query
         self.verdicts: dict[Constraint, Verdict] = {}  # the latest answers that have arrived
-        self.established: set[Constraint] = set()  # seen holding: a hedged No does not overturn them
         self.verdicts_frame_s: float | None = None  # [s] the frame those answers judge
         self.detector_confirmations: dict[Constraint, int] = dict.fromkeys(self.constraints, 1)
         self.latency_s = 0.0
@@ -154,10 +155,9 @@ class StepMonitor:
         self._in_flight = (now, now + self.latency_s, dict(zip(self.constraints, verdicts, strict=True)))
 
     def believed(self, constraint: Constraint) -> bool:
-        """Whether the step takes ``constraint`` as holding on its latest answer: a Yes, or a hedged
-        No about an established constraint (what a replan hears)."""
-        verdict = self.verdicts[constraint]
-        return verdict.satisfied or (verdict.hedged and constraint in self.established)
+        """Whether the step takes ``constraint`` as holding on its latest answer (what a replan
+        hears): ``taken_as_holding``."""
+        return taken_as_holding(constraint, self.verdicts[constraint], self.skill)
 
     def _receive(self, now: float) -> None:
         """Hand over the answers in flight once their arrival time has come."""
@@ -203,16 +203,10 @@ class ConstraintCondition(py_trees.behaviour.Behaviour):  # type: ignore[misc]
         self._noes = []
         self._since_s = self.monitor.now_s
         self._final_since_s = None
-        if self._was_pending:
-            self.monitor.established.discard(self.constraint)
-        else:  # the plan states it holds as the step begins
-            self.monitor.established.add(self.constraint)
 
     def _pending(self, skill: SkillLeaf | None) -> bool:
         """The skill has yet to achieve what this constraint states."""
-        if skill is None or self.fact is None or self.fact not in skill.achieves():
-            return False
-        return self.fact not in skill.achieved_facts()
+        return yet_to_achieve(self.fact, skill)
 
     def update(self) -> Status:
         skill = self.monitor.skill
@@ -227,7 +221,6 @@ class ConstraintCondition(py_trees.behaviour.Behaviour):  # type: ignore[misc]
         pending = self._pending(skill)
         if self._was_pending and not pending:
             self._since_s = now  # just achieved: the verdicts so far predate it
-            self.monitor.established.add(self.constraint)
         self._was_pending = pending
         if skill is not None and skill.status == Status.SUCCESS and self._final_since_s is None:
             self._final_since_s = now  # the final check needs a frame from the skill's success on
@@ -240,9 +233,7 @@ class ConstraintCondition(py_trees.behaviour.Behaviour):  # type: ignore[misc]
         assert frame_s is not None
         # A verdict about a frame from the skill's success on is the final check: one answer decides.
         final = self._final_since_s is not None and frame_s >= self._final_since_s - TIME_EPSILON_S
-        if verdict.satisfied and not pending:
-            self.monitor.established.add(self.constraint)
-        if verdict.satisfied or (verdict.hedged and self.constraint in self.monitor.established):
+        if taken_as_holding(self.constraint, verdict, skill):
             self._noes = []
             if self._final_since_s is not None and not final:
                 self.feedback_message = f"awaiting the final verdict (held at {frame_s:.2f} s: {verdict})"

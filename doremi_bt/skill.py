@@ -127,21 +127,26 @@ def expected_after(constraints: tuple[Constraint, ...], skill: SkillLeaf | None)
     return tuple(c for c in constraints if parse_fact(c.text) not in ended)
 
 
+def yet_to_achieve(fact: Fact | None, skill: SkillLeaf | None) -> bool:
+    """``skill`` sets out to make ``fact`` true and has not reported it done: a constraint stating
+    it is *pending*."""
+    return skill is not None and fact in skill.achieves() and fact not in skill.achieved_facts()
+
+
 def taken_as_holding(constraint: Constraint, verdict: Verdict, skill: SkillLeaf | None) -> bool:
-    """A step-end check's judgement of one constraint: a Yes, or a hedged No about a constraint
-    the skill did not end and either did not set out to change (the plan stated it held
-    throughout) or reports it achieved (docs/detectors.md "Hedged answers"), as the constraint
-    conditions judge an established one."""
+    """How a step judges one constraint on one answer, while its skill runs and at its end: a Yes,
+    or a hedged No about an *established* constraint (docs/detectors.md "Hedged answers"): one the
+    skill has not ended and is not yet to achieve (the plan stated it holds, or the skill reports
+    it achieved). The constraint conditions, what a replan hears of them and the baselines'
+    step-end checks all judge by this."""
     if verdict.satisfied:
         return True
     if not verdict.hedged:
         return False
-    if skill is None:  # no skill to have set out to change it: the plan stated it held
-        return True
     fact = parse_fact(constraint.text)
-    if fact in skill.ended_facts():
+    if skill is not None and fact in skill.ended_facts():
         return False
-    return fact not in skill.achieves() or fact in skill.achieved_facts()
+    return not yet_to_achieve(fact, skill)
 
 
 def template_slots(template: str) -> tuple[str, ...]:

@@ -85,6 +85,24 @@ def test_the_replan_hears_a_hedged_no_about_an_established_constraint_as_holding
     assert violation["latest"]["the brown block is on the table"] is True
 
 
+def test_the_replan_hears_a_hold_the_place_released_as_gone_even_on_a_hedged_no(ticks):
+    # The place's final check finds red off brown; the cup, released, reads unsure. The planner
+    # must hear the block is not held (as a step-end check says), or a scene description built
+    # on what the replan heard puts it in the cup.
+    script = {
+        "the red block is on the brown block": [UNSURE] * (_place_asks() - 1) + [SURE_NO] * 99,
+        "The robot is holding red block": [True] * 4 + [UNSURE] * 99,
+    }
+    episode = make_symbolic_episode(TWO_STEPS, detector=ScriptedDetector(script))
+    ticks(episode, 80)
+    violation = episode.events.of_kind("violation")[0]
+    assert (violation["constraint"], violation["step"]) == (
+        "the red block is on the brown block",
+        "(2) Place the red block on the brown block",
+    )
+    assert violation["latest"]["The robot is holding red block"] is False
+
+
 def test_step_end_checks_judge_hedged_nos_as_the_conditions_do(ticks):
     from doremi_bt.plan import Constraint
     from doremi_bt.skill import taken_as_holding
