@@ -16,8 +16,8 @@ from typing import Any
 from scipy.stats import binomtest
 
 from doremi_bt.cli_input import positive_seconds
-from doremi_bt.errors import DoremiError
-from doremi_bt.runner import RunSpec, run
+from doremi_bt.errors import ConfigError, DoremiError
+from doremi_bt.runner import RunSpec, make_task, run
 
 TARGET_POINTS = 10  # a learned detector within this many points of the oracle
 
@@ -38,15 +38,26 @@ def loop_table(
     workers: int,
     first_seed: int = 0,
     time_limit_s: float | None = None,
+    camera_size_px: int | None = None,
 ) -> str:
     """Run every case with each learned detector and the oracle over ``seeds`` seeds from
-    ``first_seed`` (``time_limit_s`` None: each task's own limit); the table and each learned
-    detector's failure reasons, as text."""
+    ``first_seed`` (``time_limit_s`` None: each task's own limit; ``camera_size_px`` None: each
+    task's own camera); the table and each learned detector's failure reasons, as text."""
+    if "oracle" in learned or len(set(learned)) < len(learned):
+        raise ConfigError(
+            f"learned detectors {list(learned)}: each once, and not the oracle, which runs beside them"
+        )
     detectors = (*learned, "oracle")
     chosen = range(first_seed, first_seed + seeds)
+    # A detector trained at another image size needs the camera rendered at it: a frame of the
+    # task's own size would be resized to the model's, and lose the detail it was trained on.
+    camera = {} if camera_size_px is None else {"camera_size_px": camera_size_px}
+    options = {c: {**o, **camera} for c, (_, o) in cases.items()}
+    for case, (task, _) in cases.items():
+        make_task(task, options[case])  # a bad option is an error now, not in every episode
     jobs = [
-        (c, RunSpec(task=t, seed=s, detector=d, task_options=dict(o), time_limit_s=time_limit_s))
-        for c, (t, o) in cases.items()
+        (c, RunSpec(task=t, seed=s, detector=d, task_options=options[c], time_limit_s=time_limit_s))
+        for c, (t, _) in cases.items()
         for d in detectors
         for s in chosen
     ]
@@ -57,6 +68,7 @@ def loop_table(
     reasons = Counter((d, c, r) for c, d, ok, r in results if not ok and d != "oracle")
     took = time.perf_counter() - start
     limit = f", time limit {time_limit_s:g} s" if time_limit_s is not None else ""
+    limit += f", camera {camera_size_px} px" if camera_size_px is not None else ""
     lines = [
         f"DoReMi, seeds {chosen[0]}..{chosen[-1]}{limit}; {len(results)} episodes in {took:.0f} s",
         "| case | " + " | ".join(detectors) + f" | gap to the oracle [points] | within {TARGET_POINTS} |",
@@ -95,6 +107,12 @@ def loop_main(cases: Cases, description: str, default_detectors: str) -> None:
     parser.add_argument("--first-seed", type=int, default=0, help="the seeds run are first-seed onwards")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--time-limit", type=float, default=None, help="sim seconds (default: each task's)")
+    parser.add_argument(
+        "--camera-size-px",
+        type=int,
+        default=None,
+        help="the detector camera's image size [px] (default: each task's): a detector's training size",
+    )
     args = parser.parse_args()
     if args.seeds < 1 or args.workers < 1 or args.first_seed < 0:
         parser.error("--seeds and --workers take integers >= 1, --first-seed an integer >= 0")
@@ -103,7 +121,10 @@ def loop_main(cases: Cases, description: str, default_detectors: str) -> None:
         parser.error("--detector names no detector")
     try:
         positive_seconds("--time-limit", args.time_limit)
-        print(loop_table(cases, detectors, args.seeds, args.workers, args.first_seed, args.time_limit))
+        table = loop_table(
+            cases, detectors, args.seeds, args.workers, args.first_seed, args.time_limit, args.camera_size_px
+        )
+        print(table)
     except DoremiError as error:
         print(f"{parser.prog}: error: {error}", file=sys.stderr)
         sys.exit(2)
