@@ -44,7 +44,7 @@ def test_the_oracle_or_a_detector_named_twice_is_refused(loop_cases, learned):
         loop_cases.loop_table(CASES, learned, seeds=1, workers=1)
 
 
-def test_the_camera_size_reaches_every_episode_and_the_table_says_so(loop_cases):
+def test_a_table_at_another_camera_size_runs_its_episodes_and_says_so(loop_cases):
     table = loop_cases.loop_table(CASES, [CONFUSED], seeds=1, workers=1, camera_size_px=64)
     assert table.splitlines()[0].startswith("DoReMi, seeds 0..0, camera 64 px; 2 episodes")
     row = next(line for line in table.splitlines() if line.startswith("| two blocks |"))
