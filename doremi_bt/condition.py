@@ -46,7 +46,7 @@ from doremi_bt.errors import DoremiError
 from doremi_bt.facts import parse_fact
 from doremi_bt.history import Violation
 from doremi_bt.plan import Constraint
-from doremi_bt.skill import SkillLeaf, taken_as_holding, yet_to_achieve
+from doremi_bt.skill import SkillLeaf, holds_on, taken_as_holding, yet_to_achieve
 
 
 class StepMonitor:
@@ -199,14 +199,10 @@ class ConstraintCondition(py_trees.behaviour.Behaviour):  # type: ignore[misc]
 
     def initialise(self) -> None:
         self.violation = None
-        self._was_pending = self._pending(self.monitor.skill)
+        self._was_pending = yet_to_achieve(self.fact, self.monitor.skill)
         self._noes = []
         self._since_s = self.monitor.now_s
         self._final_since_s = None
-
-    def _pending(self, skill: SkillLeaf | None) -> bool:
-        """The skill has yet to achieve what this constraint states."""
-        return yet_to_achieve(self.fact, skill)
 
     def update(self) -> Status:
         skill = self.monitor.skill
@@ -218,7 +214,7 @@ class ConstraintCondition(py_trees.behaviour.Behaviour):  # type: ignore[misc]
             if self.fact is not None and self.fact in skill.ended_facts():
                 self.feedback_message = "ended by the skill"
                 return Status.SUCCESS if skill.status == Status.SUCCESS else Status.RUNNING
-        pending = self._pending(skill)
+        pending = yet_to_achieve(self.fact, skill)
         if self._was_pending and not pending:
             self._since_s = now  # just achieved: the verdicts so far predate it
         self._was_pending = pending
@@ -233,7 +229,8 @@ class ConstraintCondition(py_trees.behaviour.Behaviour):  # type: ignore[misc]
         assert frame_s is not None
         # A verdict about a frame from the skill's success on is the final check: one answer decides.
         final = self._final_since_s is not None and frame_s >= self._final_since_s - TIME_EPSILON_S
-        if taken_as_holding(self.constraint, verdict, skill):
+        # Not ended (that returned above), so established exactly when no longer pending.
+        if holds_on(verdict, established=not pending):
             self._noes = []
             if self._final_since_s is not None and not final:
                 self.feedback_message = f"awaiting the final verdict (held at {frame_s:.2f} s: {verdict})"

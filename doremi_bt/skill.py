@@ -133,20 +133,24 @@ def yet_to_achieve(fact: Fact | None, skill: SkillLeaf | None) -> bool:
     return skill is not None and fact in skill.achieves() and fact not in skill.achieved_facts()
 
 
+def is_established(fact: Fact | None, skill: SkillLeaf | None) -> bool:
+    """``skill`` has not ended ``fact`` and is not yet to achieve it: the plan stated it holds, or
+    the skill reports it achieved (docs/detectors.md "Hedged answers")."""
+    ended = skill is not None and fact in skill.ended_facts()
+    return not ended and not yet_to_achieve(fact, skill)
+
+
+def holds_on(verdict: Verdict, established: bool) -> bool:
+    """The one rule for an answer: a Yes holds, a sure No does not, and a hedged No holds only for
+    an established constraint."""
+    return verdict.satisfied or (verdict.hedged and established)
+
+
 def taken_as_holding(constraint: Constraint, verdict: Verdict, skill: SkillLeaf | None) -> bool:
-    """How a step judges one constraint on one answer, while its skill runs and at its end: a Yes,
-    or a hedged No about an *established* constraint (docs/detectors.md "Hedged answers"): one the
-    skill has not ended and is not yet to achieve (the plan stated it holds, or the skill reports
-    it achieved). The constraint conditions, what a replan hears of them and the baselines'
-    step-end checks all judge by this."""
-    if verdict.satisfied:
-        return True
-    if not verdict.hedged:
-        return False
-    fact = parse_fact(constraint.text)
-    if skill is not None and fact in skill.ended_facts():
-        return False
-    return not yet_to_achieve(fact, skill)
+    """How a step judges one constraint on one answer, while its skill runs and at its end
+    (``holds_on`` with ``is_established``). The constraint conditions, what a replan hears of them
+    and the baselines' step-end checks all judge by this."""
+    return holds_on(verdict, is_established(parse_fact(constraint.text), skill))
 
 
 def template_slots(template: str) -> tuple[str, ...]:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import importlib
 import re
 import sys
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
@@ -30,7 +31,9 @@ CONFUSED = "oracle:tpr=0.9,fpr=0.1"  # a detector beside the oracle that needs n
 def test_a_bad_camera_size_is_refused_before_any_episode_runs(loop_cases, monkeypatch):
     ran = []
     monkeypatch.setattr(loop_cases, "run", lambda spec: ran.append(spec))
-    monkeypatch.setattr(loop_cases, "ProcessPoolExecutor", _InProcess)  # so an episode would show
+    monkeypatch.setattr(
+        loop_cases, "ProcessPoolExecutor", ThreadPoolExecutor
+    )  # in-process: an episode would show
     with pytest.raises(
         ConfigError, match=re.escape("camera_size_px=8 out of range; accepted: integers 16..512")
     ):
@@ -59,24 +62,8 @@ def test_without_a_camera_size_each_task_keeps_its_own(loop_cases, monkeypatch):
         return job[0], job[1].detector, True, None
 
     monkeypatch.setattr(loop_cases, "_episode", record)
-    monkeypatch.setattr(loop_cases, "ProcessPoolExecutor", _InProcess)
+    monkeypatch.setattr(loop_cases, "ProcessPoolExecutor", ThreadPoolExecutor)
     loop_cases.loop_table(CASES, [CONFUSED], seeds=1, workers=1)
     assert seen == [{"blocks": 2}, {"blocks": 2}]
     loop_cases.loop_table(CASES, [CONFUSED], seeds=1, workers=1, camera_size_px=256)
     assert seen[2:] == [{"blocks": 2, "camera_size_px": 256}] * 2
-
-
-class _InProcess:
-    """ProcessPoolExecutor's map, in this process (so a monkeypatched episode is the one run)."""
-
-    def __init__(self, workers: int) -> None:
-        pass
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        return False
-
-    def map(self, function, jobs):
-        return map(function, jobs)
