@@ -11,8 +11,8 @@ A step the feedback's progress note says ended the same way again with nothing c
 proposed a third time; what the belief got wrong is what is held (the detector misreads the cup):
 - a place that keeps failing: the cup is empty (one hovering over a block looks like holding it),
   so the block is picked anew; that moves the arm, and a pick of a block already held succeeds;
-- a pick that keeps failing: the cup holds another block, taken to be the one last picked and not
-  placed since, which is put on the table;
+- a pick that keeps failing: the cup holds another block, taken to be the one a pick last tried
+  to grasp (one cut off by the monitor too) and no place put down since, which is put on the table;
 - a pick that keeps succeeding while the detector reads the cup empty: the block is held, as the
   pick says, and the plan goes on from there.
 """
@@ -159,8 +159,8 @@ class RulePlanner:
         """What to do instead of a step that failed again with nothing changed (module doc)."""
         if step.skill == "place":
             return cls._pick(step.args[0], built)
-        held = _last_picked(history)
-        return cls._place(held, TABLE, built) if held is not None and held != step.args[0] else step
+        held = _last_picked(history, other_than=step.args[0])
+        return cls._place(held, TABLE, built) if held is not None else step
 
     @staticmethod
     def belief(
@@ -196,11 +196,18 @@ class RulePlanner:
         return "RulePlanner()"
 
 
-def _last_picked(history: Sequence[ExecutedStep]) -> str | None:
-    """The block the history last picked and has not placed since, if any."""
+def _last_picked(history: Sequence[ExecutedStep], other_than: str) -> str | None:
+    """The block, other than ``other_than``, that a pick last tried to grasp and no place has
+    put down since, if any. A pick cut off or judged failed counts: the cup may have grasped the
+    block before the monitor stopped it (a misread "holding"), and a cup already holding it is
+    what refuses the pick of another block."""
     for entry in reversed(history):
-        if entry.outcome == "succeeded" and entry.step.skill in ("pick", "place") and entry.step.args:
-            return entry.step.args[0] if entry.step.skill == "pick" else None
+        if not entry.step.args or entry.outcome in ("planned", "running"):
+            continue
+        if entry.step.skill == "place" and entry.outcome == "succeeded":
+            return None
+        if entry.step.skill == "pick" and entry.step.args[0] != other_than:
+            return entry.step.args[0]
     return None
 
 

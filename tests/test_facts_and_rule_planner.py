@@ -123,6 +123,21 @@ def test_a_stalled_pick_puts_down_the_block_last_picked_and_then_picks_again():
     assert lone[0].startswith("Pick the red block")
 
 
+def test_a_stalled_pick_puts_down_a_block_whose_pick_the_monitor_cut_off():
+    steps = rollout(RulePlanner(), STACK, (), (), 20)  # pick red, place red on brown, pick green, ...
+    # The pick of green was aborted after the cup had grasped it; a knock then took red off brown.
+    history = [ExecutedStep(steps[0], "succeeded"), ExecutedStep(steps[1], "succeeded")]
+    history += [ExecutedStep(steps[2], "aborted")]
+    said = Feedback("the robot is not holding green block, the red block is not on the brown block")
+    refused = ExecutedStep(steps[0], "failed")  # the cup still holds green: picking red fails
+    texts = plan_texts([*history, refused, refused], (said, _stalled("Pick the red block", "failed")))
+    assert texts[0].startswith("Place the green block on the table")
+    # A place since puts that block down: no guess.
+    placed = [*history, ExecutedStep(steps[1], "succeeded"), refused, refused]
+    lone = plan_texts(placed, (said, _stalled("Pick the red block", "failed")))
+    assert lone[0].startswith("Pick the red block")
+
+
 def test_a_pick_that_keeps_succeeding_is_believed_over_a_detector_reading_the_cup_empty():
     steps = rollout(RulePlanner(), STACK, (), (), 20)
     said = Feedback("the robot is not holding red block")

@@ -109,3 +109,28 @@ def test_bad_options_are_one_line_errors(tmp_path):
     (tmp_path / "a file").write_text("")
     with pytest.raises(ConfigError, match=r"work folder .* cannot be made .*accepted: a folder path"):
         recipe.reproduce(str(tmp_path / "a file"))
+
+
+def test_a_run_says_whether_it_draws_the_loop_frames_the_weights_were_trained_on(tmp_path):
+    (drawn,) = recipe.loop_frame_digests(1)
+    recorded, work = tmp_path / "bundled", tmp_path / "work"
+    recorded.mkdir()
+    work.mkdir()
+    said: list[str] = []
+    record = recorded / recipe.LOOP_FRAMES_RECORD
+    record.write_text(json.dumps({"frames": [drawn, "later frames"]}))
+    assert recipe.check_loop_frames(work, recorded, 1, said.append)
+    assert "the first 1 loop frames drawn are those" in said[-1]
+    assert json.loads((work / recipe.LOOP_FRAMES_RECORD).read_text()) == {"frames": [drawn]}
+    record.write_text(json.dumps({"frames": ["another frame"]}))
+    assert not recipe.check_loop_frames(work, recorded, 1, said.append)
+    assert "(frame 0 of the first 1 on): the run makes comparable weights, not those bits" in said[-1]
+    record.unlink()
+    assert not recipe.check_loop_frames(work, recorded, 1, said.append)
+    assert "no record of 1 loop frames" in said[-1]
+
+
+def test_the_bundled_weights_record_the_loop_frames_they_were_trained_on():
+    record = json.loads((BUNDLED_WEIGHTS / recipe.LOOP_FRAMES_RECORD).read_text())
+    frames = record["frames"]
+    assert len(frames) >= recipe.CHECKED_LOOP_FRAMES and all(len(f) == 16 for f in frames)

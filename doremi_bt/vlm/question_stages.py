@@ -32,6 +32,7 @@ from doremi_bt.vlm.image_features import features_of_pixels, image_features, is_
 from doremi_bt.vlm.optim import StepLog, adamw, seeded_head, take_step, warmup_cosine
 from doremi_bt.vlm.pixels import pixels_from_uint8
 from doremi_bt.vlm.prompt import encode_questions, question_for
+from doremi_bt.vlm.resume_point import ResumePoints, StageStart
 from doremi_bt.vlm.sentence_stage import pooled_logits, sentence_targets
 from doremi_bt.vlm.train_config import TrainConfig
 from doremi_bt.vlm.vision_stage import ROLES, describe_loss, role_targets, shifted, slot_colour
@@ -222,6 +223,11 @@ class _QuestionSteps:
         schedule = warmup_cosine(optimizer, steps)
         return cls(model, bank, yes_no, query_head, optimizer, schedule, parameters)
 
+    def parts(self) -> dict[str, Any]:
+        """What a resume point keeps of these steps besides the model (None: no query head)."""
+        head = self.query_head.head if self.query_head is not None else None
+        return {"optimizer": self.optimizer, "schedule": self.schedule, "query_head": head}
+
     def step(self, features: Any, index: Any, rows: Any, images: Any) -> tuple[float, float]:
         """One optimiser step on a batch of questions (plus the query-support loss when there is a
         head); ``images`` are the set's indices of the feature rows' images (per image for BLIP-2,
@@ -254,15 +260,18 @@ def train_language(
     checkpoint: Callable[[str], None],
     block_slots: bool = True,
     sentences: bool = False,
+    resume: ResumePoints | None = None,
 ) -> QueryHead | None:
     """Stage 2 with the vision tower frozen; returns the auxiliary query head (per block slot
     where the set has them, else per sentence if ``sentences``; None with too few query tokens
-    or neither) for stage 3."""
+    or neither) for stage 3. From ``resume``'s point when it is in this stage (or its parts, when
+    past it), writing one at every checkpoint."""
     import torch
 
+    start = resume.start("language", config.language_steps) if resume is not None else StageStart()
     for parameter in model.vision_model.parameters():
         parameter.requires_grad_(False)
-    if config.language_steps:  # a resumed run with none skips the set's vision pass
+    if config.language_steps > start.done:  # a run with none left skips the set's vision pass
         cache = cached_vision_features(model, processor, scenes.images)
         log(f"cached vision features {tuple(cache.shape)}")
     query_head = query_support_head(model, scenes, config.seed, block_slots, sentences)
@@ -270,8 +279,9 @@ def train_language(
         model, bank, yes_no, query_head, config.language_lr, config.language_steps
     )
     rng = np.random.default_rng([config.seed, 2])
+    start.restore(rng, **question_steps.parts())
     progress = StepLog(log, "language", config.language_steps, config.log_every)
-    for step in range(config.language_steps):
+    for step in range(start.done, config.language_steps):
         rows = torch.from_numpy(rng.integers(0, len(bank), size=config.batch_questions))
         scenes_in = bank.scene[rows]
         unique, index = torch.unique(scenes_in, return_inverse=True)
@@ -282,6 +292,8 @@ def train_language(
         progress.add(step, loss, accuracy)
         if (step + 1) % config.checkpoint_every == 0:
             checkpoint(f"language step {step + 1}")
+            if resume is not None:
+                resume.save("language", step + 1, model, rng, **question_steps.parts())
     for parameter in model.vision_model.parameters():
         parameter.requires_grad_(True)
     return query_head
@@ -304,9 +316,11 @@ def train_joint(
     checkpoint_every: int = 1000,
     query_head: QueryHead | None = None,
     shift_px: int = 0,
+    resume: ResumePoints | None = None,
 ) -> None:
     """End-to-end steps: ``batch_images`` images, all their questions, one vision pass per image
-    (each image shifted by up to ``shift_px`` pixels, as in stage 1)."""
+    (each image shifted by up to ``shift_px`` pixels, as in stage 1); from ``resume``'s point
+    when it is in this stage, writing one at every checkpoint."""
     import torch
 
     by_scene: dict[int, list[int]] = {}
@@ -314,9 +328,11 @@ def train_joint(
         by_scene.setdefault(scene, []).append(row)
     scene_ids = np.array(sorted(by_scene))
     question_steps = _QuestionSteps.start(model, bank, yes_no, query_head, lr, steps)
+    start = resume.start("joint", steps) if resume is not None else StageStart()
+    start.restore(rng, **question_steps.parts())
     model.train()
     progress = StepLog(log, label, steps, log_every)
-    for step in range(steps):
+    for step in range(start.done, steps):
         chosen = rng.choice(scene_ids, size=min(batch_images, len(scene_ids)), replace=False)
         rows = torch.tensor([r for s in chosen for r in by_scene[int(s)]])
         index = torch.tensor([i for i, s in enumerate(chosen) for _ in by_scene[int(s)]])
@@ -329,4 +345,6 @@ def train_joint(
         progress.add(step, loss, accuracy)
         if checkpoint is not None and (step + 1) % checkpoint_every == 0:
             checkpoint(f"{label} step {step + 1}")
+            if resume is not None:
+                resume.save("joint", step + 1, model, rng, **question_steps.parts())
     model.eval()

@@ -11,16 +11,20 @@ moves the weights by float rounding (the same threads repeat a run bit for bit).
 A step whose output is already complete (a scene set on disk; a model folder whose
 ``training.json`` says ``done``), made with the same arguments, is skipped, so an interrupted run
 starts again at the step it was in (a scene set is written under another name and renamed when
-complete). One made with other arguments (a shrunk run's in the same folder) is an error, never
+complete), a training step at its last checkpoint (``doremi_bt.vlm.resume_point``: the same bits). One made with other arguments (a shrunk run's in the same folder) is an error, never
 taken as done. The loop frames come from DoReMi episodes run by today's code, so a set drawn again
 is the same only while the episodes are, and the weights with it (they changed on 2026-12-25,
-when a failed step began to get a scene description: docs/vlm.md, *The bundled weights*). ``scale``
+when a failed step began to get a scene description: docs/vlm.md, *The bundled weights*). Before
+it draws a set, a run therefore draws the first loop frames of one and compares them with those
+recorded beside the bundled weights (``loop_frames.json``), and says whether it makes the bundled
+bits or comparable weights (:func:`check_loop_frames`). ``scale``
 shrinks every set and every stage's steps (a smoke run of the whole chain in minutes; the tests use
 it).
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import time
@@ -39,6 +43,8 @@ DEFAULT_WORK_DIR = "out/vlm-recipe"
 FINAL_MODEL = "vlm8-anneal"  # the folder that is copied to doremi_bt/vlm/weights to bundle it
 TRAIN_SEED1 = ("train.npz", "train-seed1.npz")
 THREE_SETS = ("train.npz", "train-seed1.npz", "loop-seed2.npz")
+LOOP_FRAMES_RECORD = "loop_frames.json"  # beside the bundled weights, and in a run's work folder
+CHECKED_LOOP_FRAMES = 60  # 4 s of episodes; the code of 2026-12-25 parts from the record at frame 47
 
 
 @dataclass(frozen=True)
@@ -209,6 +215,42 @@ def _stored_set_config(path: Path) -> dict[str, Any]:
     return loaded if isinstance(loaded, dict) else {}
 
 
+def loop_frame_digests(frames: int) -> list[str]:
+    """A digest of each of the first ``frames`` images of the recipe's loop-frame set, drawn by
+    this code (a set's first frames do not depend on its size)."""
+    from doremi_bt.vlm.dataset import generate_scenes
+
+    (loop_set,) = [s for s in STEPS if isinstance(s, SceneSetStep) and s.out == "loop-seed2.npz"]
+    config = replace(dataset_config(loop_set, 1.0), episode_frames=frames)
+    images = generate_scenes(config, workers=1).images
+    return [hashlib.sha256(image.tobytes()).hexdigest()[:16] for image in images]
+
+
+def check_loop_frames(
+    work: Path, recorded_in: Path, frames: int, echo: Callable[[str], None] = print
+) -> bool:
+    """Whether this code draws the first ``frames`` loop frames that the folder ``recorded_in``
+    records (``loop_frames.json``: those the bundled weights were trained on), saying so; the
+    frames drawn are recorded in ``work`` (a folder to bundle gets that file beside it)."""
+    drawn = loop_frame_digests(frames)
+    (work / LOOP_FRAMES_RECORD).write_text(json.dumps({"frames": drawn}, indent=1) + "\n", encoding="utf-8")
+    record = _read_json(recorded_in / LOOP_FRAMES_RECORD) or {}
+    recorded = record.get("frames")
+    if not isinstance(recorded, list) or len(recorded) < frames:
+        echo(f"no record of {frames} loop frames in {recorded_in}: whether the run makes its bits is unknown")
+        return False
+    differing = [i for i, (mine, theirs) in enumerate(zip(drawn, recorded, strict=False)) if mine != theirs]
+    if differing:
+        echo(
+            f"this code draws other loop frames than those {recorded_in} was trained on (frame "
+            f"{differing[0]} of the first {frames} on): the run makes comparable weights, not those "
+            "bits (docs/vlm.md, The bundled weights)"
+        )
+        return False
+    echo(f"the first {frames} loop frames drawn are those {recorded_in} was trained on")
+    return True
+
+
 def check_scale(scale: float) -> None:
     if not (isinstance(scale, int | float) and 0 < scale <= 1):
         raise ConfigError(f"scale={scale!r}; accepted: a number in (0, 1] (1: the recorded recipe)")
@@ -223,6 +265,10 @@ def plan_lines(work: Path, scale: float = 1.0, threads: int | None = None) -> li
         lines.append(f"  {number:2d}. {step.out:<16} {state:<6} ~{step.minutes} min")
     total = sum(step.minutes for step in STEPS)
     lines.append(f"  in all ~{total} min on this 2-core machine (docs/vlm.md, The bundled weights)")
+    lines.append(
+        f"  first, {scaled(CHECKED_LOOP_FRAMES, scale)} loop frames are drawn and compared with those the "
+        "bundled weights were trained on (the same frames: the same bits)"
+    )
     return lines
 
 
@@ -232,10 +278,13 @@ def reproduce(
     threads: int | None = None,
     scale: float = 1.0,
     echo: Callable[[str], None] = print,
+    recorded_in: Path | None = None,
 ) -> Path:
     """Run the steps not yet done; returns the final model folder. ``threads`` None: each run on
-    the thread count it was recorded with (the weights bit for bit)."""
+    the thread count it was recorded with (the weights bit for bit). ``recorded_in``: the folder
+    whose loop frames the sets are checked against (None: the bundled weights)."""
     from doremi_bt.vlm.dataset import generate_scenes
+    from doremi_bt.vlm.detector import BUNDLED_WEIGHTS
     from doremi_bt.vlm.train import train
 
     check_scale(scale)
@@ -252,6 +301,9 @@ def reproduce(
     echo(f"the bundled weights' recipe in {work} (scale {scale:g}):")
     for line in plan_lines(work, scale, threads):
         echo(line)
+    to_draw = [s for s in STEPS if isinstance(s, SceneSetStep) and not step_done(s, work, scale, threads)]
+    if any(s.episode_frames for s in to_draw):
+        check_loop_frames(work, recorded_in or BUNDLED_WEIGHTS, scaled(CHECKED_LOOP_FRAMES, scale), echo)
     for number, step in enumerate(STEPS, 1):
         if step_done(step, work, scale, threads):
             continue

@@ -17,7 +17,9 @@ vocabulary lacks ("box", "apple", ...) join the tokenizer (``model.vocabulary``)
 none, so its vocabulary and token ids are the arm model's.
 
 Every random draw comes from generators seeded by ``TrainConfig.seed``; checkpoints are written
-as the run goes, and a log line every ``log_every`` steps. This module runs the stages in order
+as the run goes, and a log line every ``log_every`` steps. Each checkpoint also writes a resume
+point: a run cut off goes on from there when run again with the same arguments, to the same bits
+(``doremi_bt.vlm.resume_point``). This module runs the stages in order
 and writes the model folder; the settings are ``doremi_bt.vlm.train_config``, stage 1 is
 ``doremi_bt.vlm.vision_stage``, stages 2 and 3 are ``doremi_bt.vlm.question_stages``.
 """
@@ -48,6 +50,7 @@ from doremi_bt.vlm.model import (
 from doremi_bt.vlm.patch_resize import fit_patch_size
 from doremi_bt.vlm.prompt import answer_token_ids
 from doremi_bt.vlm.question_stages import QuestionBank, train_joint, train_language
+from doremi_bt.vlm.resume_point import ResumePoints
 from doremi_bt.vlm.sentence_stage import train_vision_on_sentences
 from doremi_bt.vlm.tower_questions import with_tower_questions
 from doremi_bt.vlm.train_config import TrainConfig
@@ -237,8 +240,19 @@ def train(
     elif config.vision_from:
         note = _load_weights(model, config.vision_from, "vision_model.")
         log(f"vision tower from {config.vision_from} (stage 1 skipped){note}")
-    else:
-        (train_vision if masked else train_vision_on_sentences)(model, processor, scenes, config, log)
+    resume = ResumePoints(out, config)
+    resumed = resume.load(log)
+    if resumed:
+        model.load_state_dict(resume.model_state())
+    # Stage 1 unless the weights come from elsewhere or a resume point is past it (the sentence
+    # stage writes none: a point of such a run is always past it).
+    if not (config.resume_from or config.vision_from) and (
+        not resumed or resume.start("vision", config.vision_steps).done < config.vision_steps
+    ):
+        if masked:
+            train_vision(model, processor, scenes, config, log, resume)
+        else:
+            train_vision_on_sentences(model, processor, scenes, config, log)
         save()  # a tower to resume from (--vision-from)
         log(f"vision tower saved to {out}")
 
@@ -247,7 +261,7 @@ def train(
         taught = "each asked sentence's answer" if sentence_head else "nothing (no block slots)"
         log(f"no block masks in the set: the query head is taught {taught}")
     query_head = train_language(
-        model, processor, bank, scenes, config, log, yes_no, checkpoint, masked, sentence_head
+        model, processor, bank, scenes, config, log, yes_no, checkpoint, masked, sentence_head, resume
     )
     if config.joint_steps:
         train_joint(
@@ -266,7 +280,9 @@ def train(
             checkpoint_every=config.checkpoint_every,
             query_head=query_head,
             shift_px=config.shift_px,
+            resume=resume,
         )
     checkpoint("done")
+    resume.finish()
     log(f"wrote {out}")
     return out

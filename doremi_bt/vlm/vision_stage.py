@@ -18,6 +18,7 @@ import numpy as np
 from doremi_bt.vlm.dataset import COLORS, SUPPORT_CLASSES, SceneSet
 from doremi_bt.vlm.optim import StepLog, adamw, seeded_head, take_step, warmup_cosine
 from doremi_bt.vlm.pixels import pixels_from_uint8
+from doremi_bt.vlm.resume_point import ResumePoints, StageStart
 from doremi_bt.vlm.train_config import TrainConfig
 
 
@@ -104,10 +105,16 @@ def slot_colour(colours: Any, slot: Any) -> Any:
 
 
 def train_vision(
-    model: Any, processor: Any, scenes: SceneSet, config: TrainConfig, log: Callable[[str], None]
+    model: Any,
+    processor: Any,
+    scenes: SceneSet,
+    config: TrainConfig,
+    log: Callable[[str], None],
+    resume: ResumePoints | None = None,
 ) -> None:
     """Stage 1, without naming colours: per patch, whether it shows a block or the fixture, and
-    for a block's patches its colour, what it rests on and the colour of the block under it."""
+    for a block's patches its colour, what it rests on and the colour of the block under it
+    (from ``resume``'s point when it is in this stage, writing one every ``checkpoint_every``)."""
     import torch
 
     vision = model.vision_model
@@ -116,12 +123,14 @@ def train_vision(
     optimizer = adamw(parameters, config.vision_lr)
     schedule = warmup_cosine(optimizer, config.vision_steps)
     rng = np.random.default_rng([config.seed, 1])
+    start = resume.start("vision", config.vision_steps) if resume is not None else StageStart()
+    start.restore(rng, head=head, optimizer=optimizer, schedule=schedule)
     roles, belows = role_targets(torch.from_numpy(scenes.supports))
     slot_rgb = torch.from_numpy(np.asarray(scenes.block_rgb, dtype=np.float32))
     patch_px = vision.config.patch_size
     vision.train()
     progress = StepLog(log, "vision", config.vision_steps, config.log_every, "role accuracy", " (patch)")
-    for step in range(config.vision_steps):
+    for step in range(start.done, config.vision_steps):
         batch = rng.integers(0, len(scenes.images), size=config.batch_images)
         images, batch_masks = shifted(scenes.images[batch], scenes.masks[batch], config.shift_px, rng)
         out = vision(pixel_values=pixels_from_uint8(images, processor))
@@ -140,4 +149,6 @@ def train_vision(
         loss = presence_loss + describe
         take_step(loss, optimizer, schedule, parameters)
         progress.add(step, float(loss.detach()), float(accuracy))
+        if resume is not None and (step + 1) % config.checkpoint_every == 0:
+            resume.save("vision", step + 1, model, rng, head=head, optimizer=optimizer, schedule=schedule)
     vision.eval()
