@@ -1,6 +1,7 @@
 """``doremi-bt detector reproduce``: the bundled arm weights' recipe as one resumable command."""
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -134,3 +135,17 @@ def test_the_bundled_weights_record_the_loop_frames_they_were_trained_on():
     record = json.loads((BUNDLED_WEIGHTS / recipe.LOOP_FRAMES_RECORD).read_text())
     frames = record["frames"]
     assert len(frames) >= recipe.CHECKED_LOOP_FRAMES and all(len(f) == 16 for f in frames)
+
+
+def test_sets_are_drawn_beside_the_first_training_step_that_leaves_a_core_free():
+    step_of = {step.out: n for n, step in enumerate(recipe.STEPS, 1)}
+    later_sets = [step_of["train-seed1.npz"], step_of["loop-seed2.npz"]]
+    assert recipe.sets_beside(None, cores=2) == {step_of["blip2"]: later_sets}  # its 1 thread
+    assert recipe.sets_beside(None, cores=4) == {step_of["tower"]: later_sets}  # its 2 threads
+    assert recipe.sets_beside(None, cores=1) == {}
+    assert recipe.sets_beside(2, cores=2) == {}  # every run told to take both cores
+    plan = recipe.plan_lines(Path("/nonexistent/recipe"))
+    beside = recipe.sets_beside(None, os.cpu_count() or 1)
+    aside = {n for numbers in beside.values() for n in numbers}
+    total = sum(s.minutes for n, s in enumerate(recipe.STEPS, 1) if n not in aside)
+    assert f"in all ~{total} min" in plan[-2]

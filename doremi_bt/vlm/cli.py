@@ -57,7 +57,13 @@ def add_commands(subparsers: Any) -> None:
     )
     dataset.add_argument("--workers", type=int, default=1, help="processes rendering parts of the set")
 
-    train = commands.add_parser("train", help="train the small BLIP-2 from scratch (staged)")
+    train = commands.add_parser(
+        "train",
+        help="train the small BLIP-2 from scratch (staged)",
+        description="Train the small BLIP-2 from scratch in stages. A run cut off goes on from its "
+        "last checkpoint (OUT/resume.pt, every 1000 steps) when the same command is run again, "
+        "to the same weights.",
+    )
     train.add_argument(
         "--train-set", default=DEFAULT_TRAIN_SET, help="a scene set, or several comma-separated"
     )

@@ -11,15 +11,16 @@ moves the weights by float rounding (the same threads repeat a run bit for bit).
 A step whose output is already complete (a scene set on disk; a model folder whose
 ``training.json`` says ``done``), made with the same arguments, is skipped, so an interrupted run
 starts again at the step it was in (a scene set is written under another name and renamed when
-complete), a training step at its last checkpoint (``doremi_bt.vlm.resume_point``: the same bits). One made with other arguments (a shrunk run's in the same folder) is an error, never
-taken as done. The loop frames come from DoReMi episodes run by today's code, so a set drawn again
-is the same only while the episodes are, and the weights with it (they changed on 2026-12-25,
-when a failed step began to get a scene description: docs/vlm.md, *The bundled weights*). Before
-it draws a set, a run therefore draws the first loop frames of one and compares them with those
-recorded beside the bundled weights (``loop_frames.json``), and says whether it makes the bundled
-bits or comparable weights (:func:`check_loop_frames`). ``scale``
-shrinks every set and every stage's steps (a smoke run of the whole chain in minutes; the tests use
-it).
+complete), a training step at its last checkpoint (``doremi_bt.vlm.resume_point``: the same
+bits). One made with other arguments (a shrunk run's in the same folder) is an error, never taken
+as done. A training step on fewer threads than the machine has cores draws the later sets beside
+it (:func:`sets_beside`). The loop frames come from DoReMi episodes run by today's code, so a set
+drawn again is the same only while the episodes are, and the weights with it (they changed on
+2026-12-25, when a failed step began to get a scene description: docs/vlm.md, *The bundled
+weights*). Before it draws a set, a run therefore draws the first loop frames of one and compares
+them with those recorded beside the bundled weights (``loop_frames.json``), and says whether it
+makes the bundled bits or comparable weights (:func:`check_loop_frames`). ``scale`` shrinks every
+set and every stage's steps (a smoke run of the whole chain in minutes; the tests use it).
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import os
 import time
 from collections.abc import Callable
 from dataclasses import MISSING, asdict, dataclass, fields, replace
@@ -260,16 +262,86 @@ def plan_lines(work: Path, scale: float = 1.0, threads: int | None = None) -> li
     """One line a step: what it makes, whether it is done, and its measured time."""
     check_scale(scale)
     lines = []
+    beside = {n: at for at, numbers in sets_beside(threads, os.cpu_count() or 1).items() for n in numbers}
     for number, step in enumerate(STEPS, 1):
         state = "done" if step_done(step, work, scale, threads) else "to do"
-        lines.append(f"  {number:2d}. {step.out:<16} {state:<6} ~{step.minutes} min")
-    total = sum(step.minutes for step in STEPS)
+        where = f" (beside step {beside[number]})" if number in beside else ""
+        lines.append(f"  {number:2d}. {step.out:<16} {state:<6} ~{step.minutes} min{where}")
+    total = sum(step.minutes for number, step in enumerate(STEPS, 1) if number not in beside)
     lines.append(f"  in all ~{total} min on this 2-core machine (docs/vlm.md, The bundled weights)")
     lines.append(
         f"  first, {scaled(CHECKED_LOOP_FRAMES, scale)} loop frames are drawn and compared with those the "
         "bundled weights were trained on (the same frames: the same bits)"
     )
     return lines
+
+
+def sets_beside(threads: int | None, cores: int) -> dict[int, list[int]]:
+    """Which scene sets (step numbers) are drawn beside which training step: each set after the
+    first training step that leaves a core free (a run on fewer threads than ``cores``), on that
+    core, since no set depends on a model. Their bits do not change (a set is the same on any
+    number of processes), nor the run's (its sums are its own threads')."""
+    for number, step in enumerate(STEPS, 1):
+        if isinstance(step, TrainStep) and (threads or step.threads) < cores:
+            later = [n for n, s in enumerate(STEPS, 1) if n > number and isinstance(s, SceneSetStep)]
+            return {number: later} if later else {}
+    return {}
+
+
+def _draw_set(step: SceneSetStep, work: Path, scale: float, workers: int) -> None:
+    """Render the step's set under another name, renamed when complete: a set cut off mid-write is
+    never taken as done."""
+    from doremi_bt.vlm.dataset import generate_scenes
+
+    partial = work / f"{Path(step.out).stem}.partial.npz"
+    generate_scenes(dataset_config(step, scale), workers=workers).save(partial)
+    partial.replace(work / step.out)
+
+
+def _draw_sets_aside(numbers: list[int], work: Path, scale: float, times: Any) -> None:
+    """The process beside a training step: draw the sets of ``numbers`` in turn on one core,
+    putting each one's (number, seconds) on ``times``."""
+    for number in numbers:
+        start = time.perf_counter()
+        step = STEPS[number - 1]
+        assert isinstance(step, SceneSetStep)
+        _draw_set(step, work, scale, workers=1)
+        times.put((number, time.perf_counter() - start))
+
+
+def _train_beside_sets(
+    config: TrainConfig, number: int, aside: list[int], work: Path, scale: float, echo: Callable[[str], None]
+) -> None:
+    """Run training step ``number`` while a process of its own draws the sets ``aside``; a set it
+    did not finish (it failed, or the run was cut off) is drawn later in the chain's order."""
+    import multiprocessing
+    import queue
+
+    from doremi_bt.vlm.train import train
+
+    if not aside:
+        train(config, echo=echo)
+        return
+    context = multiprocessing.get_context("spawn")
+    times = context.Queue()
+    drawer = context.Process(target=_draw_sets_aside, args=(aside, work, scale, times), daemon=True)
+    names = ", ".join(STEPS[n - 1].out for n in aside)
+    echo(f"step {number}: {names} drawn beside it, on the core its {config.threads} thread(s) leave free")
+    drawer.start()
+    try:
+        train(config, echo=echo)
+    except BaseException:
+        drawer.terminate()  # its set cut off mid-write stays a partial file, drawn again later
+        raise
+    drawer.join()
+    for _ in aside:
+        try:
+            drawn, seconds = times.get(timeout=1.0)
+        except queue.Empty:
+            stopped = f"exit code {drawer.exitcode}"
+            echo(f"step {number}: drawing beside it stopped ({stopped}); what is left is drawn in turn")
+            break
+        echo(f"step {drawn}: {STEPS[drawn - 1].out} done in {seconds:.0f} s (beside step {number})")
 
 
 def reproduce(
@@ -283,9 +355,7 @@ def reproduce(
     """Run the steps not yet done; returns the final model folder. ``threads`` None: each run on
     the thread count it was recorded with (the weights bit for bit). ``recorded_in``: the folder
     whose loop frames the sets are checked against (None: the bundled weights)."""
-    from doremi_bt.vlm.dataset import generate_scenes
     from doremi_bt.vlm.detector import BUNDLED_WEIGHTS
-    from doremi_bt.vlm.train import train
 
     check_scale(scale)
     for name, value in (("workers", workers), ("threads", 1 if threads is None else threads)):
@@ -304,18 +374,17 @@ def reproduce(
     to_draw = [s for s in STEPS if isinstance(s, SceneSetStep) and not step_done(s, work, scale, threads)]
     if any(s.episode_frames for s in to_draw):
         check_loop_frames(work, recorded_in or BUNDLED_WEIGHTS, scaled(CHECKED_LOOP_FRAMES, scale), echo)
+    beside = sets_beside(threads, os.cpu_count() or 1)
     for number, step in enumerate(STEPS, 1):
         if step_done(step, work, scale, threads):
-            continue
+            continue  # a set drawn beside an earlier step is done by now
         start = time.perf_counter()
         echo(f"step {number}: {step.out}")
         if isinstance(step, SceneSetStep):
-            # Written under another name and then renamed: a set cut off mid-write is not "done".
-            partial = work / f"{Path(step.out).stem}.partial.npz"
-            generate_scenes(dataset_config(step, scale), workers=workers).save(partial)
-            partial.replace(work / step.out)
+            _draw_set(step, work, scale, workers)
         else:
-            train(train_config(step, work, scale, threads), echo=echo)
+            aside = [n for n in beside.get(number, []) if not step_done(STEPS[n - 1], work, scale, threads)]
+            _train_beside_sets(train_config(step, work, scale, threads), number, aside, work, scale, echo)
         echo(f"step {number}: {step.out} done in {time.perf_counter() - start:.0f} s")
     final = work / FINAL_MODEL
     echo(f"the recipe's model: {final} (bundle it: copy its files into doremi_bt/vlm/weights)")
