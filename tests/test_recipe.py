@@ -74,6 +74,11 @@ def test_a_shrunk_run_makes_a_loadable_detector_and_a_second_run_skips_every_ste
     assert first.count(" done in ") == len(recipe.STEPS)
     assert not list(work.glob("*.partial.npz"))  # each set written aside and renamed when complete
     final = work / recipe.FINAL_MODEL
+    # The model records the loop frames it was trained on: what a run is checked against once bundled.
+    with np.load(work / recipe.LOOP_SET) as loop_set:
+        first = recipe.image_digests(loop_set["images"][:1])
+    assert json.loads((final / recipe.LOOP_FRAMES_RECORD).read_text()) == {"frames": first}
+    assert recipe.check_loop_frames(final, 1, print)
     detector = Blip2Detector(final, DetectorOptions(threads=1))
     assert detector.model.config.vision_config.patch_size == 8
     (answer,) = detector.probabilities(np.zeros((128, 128, 3), np.uint8), ["Is the red block on the table?"])
@@ -114,20 +119,16 @@ def test_bad_options_are_one_line_errors(tmp_path):
 
 def test_a_run_says_whether_it_draws_the_loop_frames_the_weights_were_trained_on(tmp_path):
     (drawn,) = recipe.loop_frame_digests(1)
-    recorded, work = tmp_path / "bundled", tmp_path / "work"
-    recorded.mkdir()
-    work.mkdir()
     said: list[str] = []
-    record = recorded / recipe.LOOP_FRAMES_RECORD
+    record = tmp_path / recipe.LOOP_FRAMES_RECORD
     record.write_text(json.dumps({"frames": [drawn, "later frames"]}))
-    assert recipe.check_loop_frames(work, recorded, 1, said.append)
+    assert recipe.check_loop_frames(tmp_path, 1, said.append)
     assert "the first 1 loop frames drawn are those" in said[-1]
-    assert json.loads((work / recipe.LOOP_FRAMES_RECORD).read_text()) == {"frames": [drawn]}
     record.write_text(json.dumps({"frames": ["another frame"]}))
-    assert not recipe.check_loop_frames(work, recorded, 1, said.append)
+    assert not recipe.check_loop_frames(tmp_path, 1, said.append)
     assert "(frame 0 of the first 1 on): the run makes comparable weights, not those bits" in said[-1]
     record.unlink()
-    assert not recipe.check_loop_frames(work, recorded, 1, said.append)
+    assert not recipe.check_loop_frames(tmp_path, 1, said.append)
     assert "no record of 1 loop frames" in said[-1]
 
 

@@ -44,7 +44,8 @@ from doremi_bt.vlm.train_config import TrainConfig
 DEFAULT_WORK_DIR = "out/vlm-recipe"
 FINAL_MODEL = "vlm8-anneal"  # the folder that is copied to doremi_bt/vlm/weights to bundle it
 TRAIN_SEED1 = ("train.npz", "train-seed1.npz")
-THREE_SETS = ("train.npz", "train-seed1.npz", "loop-seed2.npz")
+LOOP_SET = "loop-seed2.npz"  # the set of loop frames alone, whose first frames are checked
+THREE_SETS = ("train.npz", "train-seed1.npz", LOOP_SET)
 LOOP_FRAMES_RECORD = "loop_frames.json"  # beside the bundled weights, and in a run's work folder
 CHECKED_LOOP_FRAMES = 60  # 4 s of episodes; the code of 2026-12-25 parts from the record at frame 47
 
@@ -217,25 +218,33 @@ def _stored_set_config(path: Path) -> dict[str, Any]:
     return loaded if isinstance(loaded, dict) else {}
 
 
+def image_digests(images: np.ndarray) -> list[str]:
+    return [hashlib.sha256(image.tobytes()).hexdigest()[:16] for image in images]
+
+
 def loop_frame_digests(frames: int) -> list[str]:
     """A digest of each of the first ``frames`` images of the recipe's loop-frame set, drawn by
     this code (a set's first frames do not depend on its size)."""
     from doremi_bt.vlm.dataset import generate_scenes
 
-    (loop_set,) = [s for s in STEPS if isinstance(s, SceneSetStep) and s.out == "loop-seed2.npz"]
+    (loop_set,) = [s for s in STEPS if isinstance(s, SceneSetStep) and s.out == LOOP_SET]
     config = replace(dataset_config(loop_set, 1.0), episode_frames=frames)
-    images = generate_scenes(config, workers=1).images
-    return [hashlib.sha256(image.tobytes()).hexdigest()[:16] for image in images]
+    return image_digests(generate_scenes(config, workers=1).images)
 
 
-def check_loop_frames(
-    work: Path, recorded_in: Path, frames: int, echo: Callable[[str], None] = print
-) -> bool:
+def record_loop_frames(work: Path, model: Path, frames: int) -> None:
+    """Write into ``model`` the digests of the first ``frames`` images of the loop-frame set in
+    ``work`` it was trained on: what a later run is checked against once it is bundled."""
+    with np.load(work / LOOP_SET, allow_pickle=False) as stored:
+        digests = image_digests(stored["images"][:frames])
+    record = json.dumps({"frames": digests}, indent=1) + "\n"
+    (model / LOOP_FRAMES_RECORD).write_text(record, encoding="utf-8")
+
+
+def check_loop_frames(recorded_in: Path, frames: int, echo: Callable[[str], None] = print) -> bool:
     """Whether this code draws the first ``frames`` loop frames that the folder ``recorded_in``
-    records (``loop_frames.json``: those the bundled weights were trained on), saying so; the
-    frames drawn are recorded in ``work`` (a folder to bundle gets that file beside it)."""
+    records (``loop_frames.json``: those the bundled weights were trained on), saying so."""
     drawn = loop_frame_digests(frames)
-    (work / LOOP_FRAMES_RECORD).write_text(json.dumps({"frames": drawn}, indent=1) + "\n", encoding="utf-8")
     record = _read_json(recorded_in / LOOP_FRAMES_RECORD) or {}
     recorded = record.get("frames")
     if not isinstance(recorded, list) or len(recorded) < frames:
@@ -373,7 +382,7 @@ def reproduce(
         echo(line)
     to_draw = [s for s in STEPS if isinstance(s, SceneSetStep) and not step_done(s, work, scale, threads)]
     if any(s.episode_frames for s in to_draw):
-        check_loop_frames(work, recorded_in or BUNDLED_WEIGHTS, scaled(CHECKED_LOOP_FRAMES, scale), echo)
+        check_loop_frames(recorded_in or BUNDLED_WEIGHTS, scaled(CHECKED_LOOP_FRAMES, scale), echo)
     beside = sets_beside(threads, os.cpu_count() or 1)
     for number, step in enumerate(STEPS, 1):
         if step_done(step, work, scale, threads):
@@ -387,5 +396,6 @@ def reproduce(
             _train_beside_sets(train_config(step, work, scale, threads), number, aside, work, scale, echo)
         echo(f"step {number}: {step.out} done in {time.perf_counter() - start:.0f} s")
     final = work / FINAL_MODEL
+    record_loop_frames(work, final, scaled(CHECKED_LOOP_FRAMES, scale))
     echo(f"the recipe's model: {final} (bundle it: copy its files into doremi_bt/vlm/weights)")
     return final
