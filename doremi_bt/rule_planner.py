@@ -7,10 +7,12 @@ feedback states. Constraints follow the paper: a pick keeps "The robot is holdin
 "the X is on the Y", and both keep the part of the tower already built. A pile in the way is
 cleared from its top (a pick lands on the topmost block).
 
-A step the feedback's progress note says ended the same way again with nothing changed is not
-proposed a third time; what the belief got wrong is what is held (the detector misreads the cup):
+A step a progress note says ended the same way again with nothing changed is not proposed a
+third time (a note on any step since the last that succeeded); what the belief got wrong is what
+is held (the detector misreads the cup):
 - a place that keeps failing: the cup is empty (one hovering over a block looks like holding it),
   so the block is picked anew; that moves the arm, and a pick of a block already held succeeds;
+  if that pick keeps failing too, the cup holds another block, put down as for a pick;
 - a pick that keeps failing: the cup holds another block, taken to be the one a pick last tried
   to grasp (one cut off by the monitor too) and no place put down since, which is put on the table;
 - a pick that keeps succeeding while the detector reads the cup empty: the block is held, as the
@@ -119,7 +121,9 @@ class RulePlanner:
         # Only the step after the executed ones answers the notes: a rollout's later steps are
         # planned for a world in which this one worked.
         in_rollout = any(e.outcome == "planned" for e in history)
-        failing = set() if in_rollout else stalled_actions(feedback, "failed")
+        # A note stays true until a step succeeds: a place that stalled and then a pick that failed
+        # once leave the place as stalled as it was.
+        failing = set() if in_rollout else stalled_actions([*_since_success(history), *feedback], "failed")
         succeeding = set() if in_rollout else stalled_actions(feedback, "succeeded")
         for block in belief.blocks:
             if render_action(self._pick(block, [])) in succeeding:
@@ -128,7 +132,9 @@ class RulePlanner:
         if planned is None:
             return None
         step, built = planned
-        return self._instead_of_stalled(step, built, history) if render_action(step) in failing else step
+        if render_action(step) in failing:
+            return self._instead_of_stalled(step, built, history, failing)
+        return step
 
     @classmethod
     def _step(cls, goal: list[tuple[str, str]], belief: Belief) -> tuple[Step, list[Fact]] | None:
@@ -155,10 +161,15 @@ class RulePlanner:
         return None
 
     @classmethod
-    def _instead_of_stalled(cls, step: Step, built: list[Fact], history: Sequence[ExecutedStep]) -> Step:
+    def _instead_of_stalled(
+        cls, step: Step, built: list[Fact], history: Sequence[ExecutedStep], failing: set[str]
+    ) -> Step:
         """What to do instead of a step that failed again with nothing changed (module doc)."""
         if step.skill == "place":
-            return cls._pick(step.args[0], built)
+            regrasp = cls._pick(step.args[0], built)
+            if render_action(regrasp) not in failing:
+                return regrasp
+            # Neither placed nor picked: the cup holds another block, as for a stalled pick.
         held = _last_picked(history, other_than=step.args[0])
         return cls._place(held, TABLE, built) if held is not None else step
 
@@ -194,6 +205,16 @@ class RulePlanner:
 
     def __repr__(self) -> str:
         return "RulePlanner()"
+
+
+def _since_success(history: Sequence[ExecutedStep]) -> list[Feedback]:
+    """The feedback given on the steps after the last one that succeeded."""
+    since: list[Feedback] = []
+    for entry in reversed(history):
+        if entry.outcome == "succeeded":
+            break
+        since[:0] = entry.feedback
+    return since
 
 
 def _last_picked(history: Sequence[ExecutedStep], other_than: str) -> str | None:

@@ -138,6 +138,26 @@ def test_a_stalled_pick_puts_down_a_block_whose_pick_the_monitor_cut_off():
     assert lone[0].startswith("Pick the red block")
 
 
+def test_a_place_whose_regrasp_fails_too_puts_down_the_block_the_cup_holds():
+    steps = rollout(RulePlanner(), STACK, (), (), 20)  # pick red, place red on brown, pick green, ...
+    # Green was picked and its place cut off; the detector reads red held (the cup holds green).
+    history = [ExecutedStep(steps[0], "succeeded"), ExecutedStep(steps[1], "succeeded")]
+    history += [ExecutedStep(steps[2], "succeeded"), ExecutedStep(steps[3], "aborted")]
+    said = Feedback("the robot is holding red block, the red block is not on the brown block")
+    assert plan_texts(history, (said,))[0].startswith("Place the red block on the brown block")
+    place = ExecutedStep(RulePlanner().next_step(STACK, history, (said,)), "failed")
+    stalled_place = _stalled("Place the red block on the brown block", "failed")
+    history += [place, ExecutedStep(place.step, "failed", (said, stalled_place))]
+    assert plan_texts(history, (said,))[0].startswith("Pick the red block")  # the note still holds
+    pick = ExecutedStep(RulePlanner().next_step(STACK, history, (said,)), "failed")
+    history += [pick, pick]
+    texts = plan_texts(history, (said, _stalled("Pick the red block", "failed")))
+    assert texts[0].startswith("Place the green block on the table")
+    # A step that succeeded since ends what the notes said.
+    moved_on = [*history, ExecutedStep(steps[0], "succeeded")]
+    assert not plan_texts(moved_on, (said,))[0].startswith("Place the green block on the table")
+
+
 def test_a_pick_that_keeps_succeeding_is_believed_over_a_detector_reading_the_cup_empty():
     steps = rollout(RulePlanner(), STACK, (), (), 20)
     said = Feedback("the robot is not holding red block")
