@@ -72,7 +72,7 @@ def test_a_shrunk_run_makes_a_loadable_detector_and_a_second_run_skips_every_ste
     assert main(["detector", "reproduce", "--work-dir", str(work), "--scale", "0.0005"]) == 0
     first = capsys.readouterr().out
     assert first.count(" done in ") == len(recipe.STEPS)
-    assert not list(work.glob("*.partial.npz"))  # each set written aside and renamed when complete
+    assert not list(work.glob("*.partial*"))  # each set written aside and renamed when complete
     final = work / recipe.FINAL_MODEL
     # The model records the loop frames it was trained on: what a run is checked against once bundled.
     with np.load(work / recipe.LOOP_SET) as loop_set:

@@ -46,7 +46,7 @@ FINAL_MODEL = "vlm8-anneal"  # the folder that is copied to doremi_bt/vlm/weight
 TRAIN_SEED1 = ("train.npz", "train-seed1.npz")
 LOOP_SET = "loop-seed2.npz"  # the set of loop frames alone, whose first frames are checked
 THREE_SETS = ("train.npz", "train-seed1.npz", LOOP_SET)
-LOOP_FRAMES_RECORD = "loop_frames.json"  # beside the bundled weights, and in a run's work folder
+LOOP_FRAMES_RECORD = "loop_frames.json"  # in the bundled weights' folder and in each final model's
 CHECKED_LOOP_FRAMES = 60  # 4 s of episodes; the code of 2026-12-25 parts from the record at frame 47
 
 
@@ -279,8 +279,8 @@ def plan_lines(work: Path, scale: float = 1.0, threads: int | None = None) -> li
     total = sum(step.minutes for number, step in enumerate(STEPS, 1) if number not in beside)
     lines.append(f"  in all ~{total} min on this 2-core machine (docs/vlm.md, The bundled weights)")
     lines.append(
-        f"  first, {scaled(CHECKED_LOOP_FRAMES, scale)} loop frames are drawn and compared with those the "
-        "bundled weights were trained on (the same frames: the same bits)"
+        f"  before its first set, a run draws {scaled(CHECKED_LOOP_FRAMES, scale)} loop frames and compares "
+        "them with those the bundled weights were trained on (the same frames: the same bits)"
     )
     return lines
 
@@ -298,11 +298,12 @@ def sets_beside(threads: int | None, cores: int) -> dict[int, list[int]]:
 
 
 def _draw_set(step: SceneSetStep, work: Path, scale: float, workers: int) -> None:
-    """Render the step's set under another name, renamed when complete: a set cut off mid-write is
-    never taken as done."""
+    """Render the step's set under a name of this process's, renamed when complete: a set cut off
+    mid-write is never taken as done, and a drawer left running by a run cut off never writes into
+    the file of the run after it."""
     from doremi_bt.vlm.dataset import generate_scenes
 
-    partial = work / f"{Path(step.out).stem}.partial.npz"
+    partial = work / f"{Path(step.out).stem}.partial-{os.getpid()}.npz"
     generate_scenes(dataset_config(step, scale), workers=workers).save(partial)
     partial.replace(work / step.out)
 
@@ -359,11 +360,9 @@ def reproduce(
     threads: int | None = None,
     scale: float = 1.0,
     echo: Callable[[str], None] = print,
-    recorded_in: Path | None = None,
 ) -> Path:
     """Run the steps not yet done; returns the final model folder. ``threads`` None: each run on
-    the thread count it was recorded with (the weights bit for bit). ``recorded_in``: the folder
-    whose loop frames the sets are checked against (None: the bundled weights)."""
+    the thread count it was recorded with (the weights bit for bit)."""
     from doremi_bt.vlm.detector import BUNDLED_WEIGHTS
 
     check_scale(scale)
@@ -377,12 +376,14 @@ def reproduce(
         raise ConfigError(
             f"work folder {work_dir!r} cannot be made ({error.strerror}); accepted: a folder path"
         ) from None
+    for cut_off in work.glob("*.partial*.npz"):  # sets an earlier run did not finish
+        cut_off.unlink()
     echo(f"the bundled weights' recipe in {work} (scale {scale:g}):")
     for line in plan_lines(work, scale, threads):
         echo(line)
     to_draw = [s for s in STEPS if isinstance(s, SceneSetStep) and not step_done(s, work, scale, threads)]
     if any(s.episode_frames for s in to_draw):
-        check_loop_frames(recorded_in or BUNDLED_WEIGHTS, scaled(CHECKED_LOOP_FRAMES, scale), echo)
+        check_loop_frames(BUNDLED_WEIGHTS, scaled(CHECKED_LOOP_FRAMES, scale), echo)
     beside = sets_beside(threads, os.cpu_count() or 1)
     for number, step in enumerate(STEPS, 1):
         if step_done(step, work, scale, threads):
