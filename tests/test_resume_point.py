@@ -11,7 +11,7 @@ from safetensors.torch import load_file
 
 from doremi_bt.vlm import optim
 from doremi_bt.vlm.dataset import DatasetConfig, generate_scenes
-from doremi_bt.vlm.resume_point import RESUME_FILE, ResumePoints
+from doremi_bt.vlm.resume_point import RESUME_FILE, ResumePoint
 from doremi_bt.vlm.train import train
 from doremi_bt.vlm.train_config import TrainConfig, tiny_config
 
@@ -71,20 +71,23 @@ def test_a_point_is_used_only_by_a_run_with_the_same_arguments(tmp_path):
     config = TrainConfig(train_set="s.npz", out_dir=str(tmp_path), threads=2)
     model, rng = torch.nn.Linear(2, 2), np.random.default_rng(7)
     rng.random(3)
-    ResumePoints(tmp_path, config).save(
+    ResumePoint(tmp_path, config).save(
         "language", 2, model, rng, optimizer=torch.optim.SGD(model.parameters())
     )
     said: list[str] = []
     # How often it logs and checkpoints leaves the weights alone; threads and rates do not.
-    same = ResumePoints(tmp_path, replace(config, log_every=5, checkpoint_every=10))
+    same = ResumePoint(tmp_path, replace(config, log_every=5, checkpoint_every=10))
     assert same.load(said.append) and "resuming from" in said[-1] and "language step 2" in said[-1]
     assert same.start("vision", 9).done == 9 and same.start("joint", 9).done == 0
     stream = np.random.default_rng(0)
     same.start("language", 9).restore(stream)
     assert stream.random() == rng.random()  # the stream goes on where it was saved
     for other in (replace(config, threads=1), replace(config, joint_lr=1e-4)):
-        assert not ResumePoints(tmp_path, other).load(said.append)
+        assert not ResumePoint(tmp_path, other).load(said.append)
         assert "was made with other" in said[-1] and said[-1].endswith("not used, the run starts afresh")
     (tmp_path / RESUME_FILE).write_bytes(b"not a resume point")
-    assert not ResumePoints(tmp_path, config).load(said.append)
+    assert not ResumePoint(tmp_path, config).load(said.append)
     assert "unreadable" in said[-1] and "the run starts afresh" in said[-1]
+    torch.save(torch.zeros(3), tmp_path / RESUME_FILE)  # readable, but not a point
+    assert not ResumePoint(tmp_path, config).load(said.append)
+    assert "is not one this code writes: not used, the run starts afresh" in said[-1]

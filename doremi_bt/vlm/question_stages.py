@@ -32,7 +32,7 @@ from doremi_bt.vlm.image_features import features_of_pixels, image_features, is_
 from doremi_bt.vlm.optim import StepLog, adamw, seeded_head, take_step, warmup_cosine
 from doremi_bt.vlm.pixels import pixels_from_uint8
 from doremi_bt.vlm.prompt import encode_questions, question_for
-from doremi_bt.vlm.resume_point import ResumePoints, StageStart
+from doremi_bt.vlm.resume_point import ResumePoint, StageStart
 from doremi_bt.vlm.sentence_stage import pooled_logits, sentence_targets
 from doremi_bt.vlm.train_config import TrainConfig
 from doremi_bt.vlm.vision_stage import ROLES, describe_loss, role_targets, shifted, slot_colour
@@ -260,7 +260,7 @@ def train_language(
     checkpoint: Callable[[str], None],
     block_slots: bool = True,
     sentences: bool = False,
-    resume: ResumePoints | None = None,
+    resume: ResumePoint | None = None,
 ) -> QueryHead | None:
     """Stage 2 with the vision tower frozen; returns the auxiliary query head (per block slot
     where the set has them, else per sentence if ``sentences``; None with too few query tokens
@@ -316,7 +316,7 @@ def train_joint(
     checkpoint_every: int = 1000,
     query_head: QueryHead | None = None,
     shift_px: int = 0,
-    resume: ResumePoints | None = None,
+    resume: ResumePoint | None = None,
 ) -> None:
     """End-to-end steps: ``batch_images`` images, all their questions, one vision pass per image
     (each image shifted by up to ``shift_px`` pixels, as in stage 1); from ``resume``'s point

@@ -39,7 +39,7 @@ import numpy as np
 
 from doremi_bt.errors import ConfigError
 from doremi_bt.vlm.dataset import DatasetConfig
-from doremi_bt.vlm.train_config import TrainConfig
+from doremi_bt.vlm.train_config import RUN_ONLY_SETTINGS, TrainConfig
 
 DEFAULT_WORK_DIR = "out/vlm-recipe"
 FINAL_MODEL = "vlm8-anneal"  # the folder that is copied to doremi_bt/vlm/weights to bundle it
@@ -104,9 +104,9 @@ STEPS: tuple[SceneSetStep | TrainStep, ...] = (
     TrainStep("vlm8-more", THREE_SETS, 0, 4000, 3e-4, resume_from="vlm8-resumed", patch_px=8, minutes=33),
     TrainStep(FINAL_MODEL, THREE_SETS, 0, 4000, 1e-4, resume_from="vlm8-more", patch_px=8, minutes=32),
 )
-# Settings that may differ between a run and its resumption without changing what it makes
-# (threads do change it: torch sums in another order).
-RUN_SETTINGS = ("log_every", "checkpoint_every", "shard")
+# Settings that may differ between a step and its resumption without changing what it makes (a
+# scene set's shard is its part of the whole).
+RUN_SETTINGS = (*RUN_ONLY_SETTINGS, "shard")
 PATH_SETTINGS = ("train_set", "heldout_set", "out_dir", "resume_from", "vision_from")  # names compared
 # A record written before a setting existed was made with that setting's default.
 SETTING_DEFAULTS = {
@@ -385,6 +385,7 @@ def reproduce(
     if any(s.episode_frames for s in to_draw):
         check_loop_frames(BUNDLED_WEIGHTS, scaled(CHECKED_LOOP_FRAMES, scale), echo)
     beside = sets_beside(threads, os.cpu_count() or 1)
+    final = work / FINAL_MODEL
     for number, step in enumerate(STEPS, 1):
         if step_done(step, work, scale, threads):
             continue  # a set drawn beside an earlier step is done by now
@@ -396,7 +397,7 @@ def reproduce(
             aside = [n for n in beside.get(number, []) if not step_done(STEPS[n - 1], work, scale, threads)]
             _train_beside_sets(train_config(step, work, scale, threads), number, aside, work, scale, echo)
         echo(f"step {number}: {step.out} done in {time.perf_counter() - start:.0f} s")
-    final = work / FINAL_MODEL
-    record_loop_frames(work, final, scaled(CHECKED_LOOP_FRAMES, scale))
+        if step.out == FINAL_MODEL:  # written with the model, not re-read from the set each run
+            record_loop_frames(work, final, scaled(CHECKED_LOOP_FRAMES, scale))
     echo(f"the recipe's model: {final} (bundle it: copy its files into doremi_bt/vlm/weights)")
     return final

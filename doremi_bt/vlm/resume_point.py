@@ -19,20 +19,12 @@ from typing import Any
 
 import numpy as np
 
-from doremi_bt.vlm.train_config import TrainConfig
+from doremi_bt.vlm.train_config import RUN_ONLY_SETTINGS, TrainConfig
 
 RESUME_FILE = "resume.pt"
 STAGES = ("vision", "language", "joint")
-# Settings that leave a run's weights as they are (threads do not: torch sums in another order).
-UNCHANGING_SETTINGS = ("log_every", "checkpoint_every")
 AFRESH = "not used, the run starts afresh"
-
-
-def _deciding(config: TrainConfig) -> dict[str, Any]:
-    settings = asdict(config)
-    for name in UNCHANGING_SETTINGS:
-        settings.pop(name)
-    return settings
+POINT_KEYS = ("config", "stage", "done", "model", "parts")  # what save writes
 
 
 @dataclass
@@ -53,12 +45,12 @@ class StageStart:
                 part.load_state_dict(self.parts[name])
 
 
-class ResumePoints:
+class ResumePoint:
     """The resume point of the run writing ``out`` with ``config`` (see the module doc)."""
 
     def __init__(self, out: Path, config: TrainConfig) -> None:
         self.path = out / RESUME_FILE
-        self.config = _deciding(config)
+        self.config = {k: v for k, v in asdict(config).items() if k not in RUN_ONLY_SETTINGS}
         self.saved: dict[str, Any] | None = None
 
     def load(self, log: Any) -> bool:
@@ -72,9 +64,14 @@ class ResumePoints:
         except Exception as error:  # a file cut off mid-write, or not ours: start afresh
             log(f"resume point {self.path} unreadable ({type(error).__name__}): {AFRESH}")
             return False
-        differing = sorted(
-            k for k in self.config if saved.get("config", {}).get(k, object()) != self.config[k]
-        )
+        if (
+            not isinstance(saved, dict)
+            or any(k not in saved for k in POINT_KEYS)
+            or not isinstance(saved["config"], dict)
+        ):
+            log(f"resume point {self.path} is not one this code writes: {AFRESH}")
+            return False
+        differing = sorted(k for k in self.config if saved["config"].get(k, object()) != self.config[k])
         if differing:
             log(f"resume point {self.path} was made with other {', '.join(differing)}: {AFRESH}")
             return False

@@ -50,7 +50,7 @@ from doremi_bt.vlm.model import (
 from doremi_bt.vlm.patch_resize import fit_patch_size
 from doremi_bt.vlm.prompt import answer_token_ids
 from doremi_bt.vlm.question_stages import QuestionBank, train_joint, train_language
-from doremi_bt.vlm.resume_point import ResumePoints
+from doremi_bt.vlm.resume_point import ResumePoint
 from doremi_bt.vlm.sentence_stage import train_vision_on_sentences
 from doremi_bt.vlm.tower_questions import with_tower_questions
 from doremi_bt.vlm.train_config import TrainConfig
@@ -240,7 +240,7 @@ def train(
     elif config.vision_from:
         note = _load_weights(model, config.vision_from, "vision_model.")
         log(f"vision tower from {config.vision_from} (stage 1 skipped){note}")
-    resume = ResumePoints(out, config)
+    resume = ResumePoint(out, config)
     resumed = resume.load(log)
     if resumed:
         model.load_state_dict(resume.model_state())

@@ -11,6 +11,10 @@ from dataclasses import dataclass, replace
 
 from doremi_bt.errors import ConfigError
 
+# How often a run logs and checkpoints: settings that leave what it makes as it is (its threads do
+# not: torch sums in another order). A resume point and the recipe's done-check both ignore them.
+RUN_ONLY_SETTINGS = ("log_every", "checkpoint_every")
+
 
 @dataclass(frozen=True)
 class TrainConfig:

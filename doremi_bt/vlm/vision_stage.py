@@ -18,7 +18,7 @@ import numpy as np
 from doremi_bt.vlm.dataset import COLORS, SUPPORT_CLASSES, SceneSet
 from doremi_bt.vlm.optim import StepLog, adamw, seeded_head, take_step, warmup_cosine
 from doremi_bt.vlm.pixels import pixels_from_uint8
-from doremi_bt.vlm.resume_point import ResumePoints, StageStart
+from doremi_bt.vlm.resume_point import ResumePoint, StageStart
 from doremi_bt.vlm.train_config import TrainConfig
 
 
@@ -110,7 +110,7 @@ def train_vision(
     scenes: SceneSet,
     config: TrainConfig,
     log: Callable[[str], None],
-    resume: ResumePoints | None = None,
+    resume: ResumePoint | None = None,
 ) -> None:
     """Stage 1, without naming colours: per patch, whether it shows a block or the fixture, and
     for a block's patches its colour, what it rests on and the colour of the block under it
