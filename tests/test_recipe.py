@@ -22,13 +22,23 @@ def test_the_last_step_is_the_run_that_made_the_bundled_weights():
     last = recipe.STEPS[-1]
     assert last.out == recipe.FINAL_MODEL
     assert [Path(p).name for p in made["train_set"].split(",")] == list(last.train_sets)
-    assert (made["joint_steps"], made["joint_lr"], made["language_steps"], made["patch_px"]) == (
+    assert (
+        made["joint_steps"],
+        made["joint_lr"],
+        made["language_steps"],
+        made["patch_px"],
+        made["kept_patches"],
+        made["threads"],
+    ) == (
         last.joint_steps,
         last.joint_lr,
         last.language_steps,
         last.patch_px,
+        last.kept_patches,
+        last.threads,
     )
-    assert (made["resume_from"], last.resume_from) == ("out/vlm8/more", "vlm8-more")  # its folder there
+    assert Path(made["resume_from"]).name == last.resume_from  # the step before it, in its folder there
+    assert record["spec"]["kept_patches"] == last.kept_patches
 
 
 def test_each_run_resumes_an_earlier_step_and_reads_sets_made_before_it():
@@ -81,6 +91,7 @@ def test_a_shrunk_run_makes_a_loadable_detector_and_a_second_run_skips_every_ste
     assert recipe.check_loop_frames(final, 1, print)
     detector = Blip2Detector(final, DetectorOptions(threads=1))
     assert detector.model.config.vision_config.patch_size == 8
+    assert detector.model.config.vision_config.kept_patches == 64
     (answer,) = detector.probabilities(np.zeros((128, 128, 3), np.uint8), ["Is the red block on the table?"])
     assert 0.0 <= answer <= 1.0
 

@@ -11,8 +11,9 @@ from pathlib import Path
 ROOT = Path(__file__).parent.parent
 HEAVY = ("torch", "transformers", "tokenizers", "safetensors", "peft", "sentence_transformers")
 # The modules that may import torch at their top, each a torch.nn.Module imported only where torch is
-# needed: the humanoid's policy (loaded when one is built) and the colour-word network (training only).
-TORCH_AT_TOP = {"robots/torch_policy.py", "doremi_bt/vlm/colour_words.py"}
+# needed: the humanoid's policy (loaded when one is built), the colour-word network (training only)
+# and the vision tower's salient-patch embeddings (a model that keeps them, loaded or built).
+TORCH_AT_TOP = {"robots/torch_policy.py", "doremi_bt/vlm/colour_words.py", "doremi_bt/vlm/salient_patches.py"}
 
 # Run in a fresh interpreter where importing torch (or transformers) fails as if not installed.
 WITHOUT_TORCH = """

@@ -111,6 +111,13 @@ def add_commands(subparsers: Any) -> None:
         "128 px); a --resume-from/--vision-from folder of another patch size has its tower resized to it",
     )
     train.add_argument(
+        "--kept-patches",
+        type=int,
+        default=None,
+        help="the vision tower reads its class token and this many salient patches, fewer than the "
+        "grid's (default: every patch)",
+    )
+    train.add_argument(
         "--tower-questions",
         type=int,
         default=TRAIN_DEFAULTS["tower_questions"],
@@ -244,6 +251,7 @@ def _train(args: argparse.Namespace) -> int:
         sentence_query_head=args.sentence_query_head,
         query_tokens=args.query_tokens,
         patch_px=args.patch_px,
+        kept_patches=args.kept_patches,
         question_conditioned=args.question_conditioned,
         tower_questions=args.tower_questions,
     )

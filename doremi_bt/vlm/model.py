@@ -50,6 +50,9 @@ class SmallBlip2Spec:
     text_layers: int = 2
     heads: int = 4
     mlp_ratio: int = 2
+    # The vision tower reads its class token and this many salient patches (None: all of them;
+    # doremi_bt.vlm.salient_patches).
+    kept_patches: int | None = None
 
     @classmethod
     def for_image_size(cls, size_px: int) -> SmallBlip2Spec:
@@ -63,6 +66,10 @@ class SmallBlip2Spec:
             raise ConfigError(
                 f"image_size_px={self.image_size_px} must be a multiple of patch_size_px={self.patch_size_px}"
             )
+        if self.kept_patches is not None:
+            from doremi_bt.vlm.salient_patches import check_kept_patches
+
+            check_kept_patches(self.kept_patches, (self.image_size_px // self.patch_size_px) ** 2)
         for name in ("vision_hidden", "qformer_hidden", "text_hidden"):
             if getattr(self, name) % self.heads:
                 raise ConfigError(f"{name}={getattr(self, name)} must be a multiple of heads={self.heads}")
@@ -197,6 +204,12 @@ def build_small_blip2(
     )
     model = model_class(config)
     reinitialise(model, torch.Generator().manual_seed(seed))
+    if spec.kept_patches is not None:
+        if question_conditioned:
+            raise ConfigError("kept_patches is for BLIP-2's vision tower; accepted with InstructBLIP: none")
+        from doremi_bt.vlm.salient_patches import keep_salient_patches
+
+        keep_salient_patches(model, spec.kept_patches)
     return model, tokenizer, build_image_processor(spec)
 
 
@@ -274,6 +287,10 @@ def load_checkpoint(folder: str | Path, dtype: Any = None) -> tuple[Any, Any, An
     model_class: Any = InstructBlipForConditionalGeneration if instruct else Blip2ForConditionalGeneration
     kwargs = {"dtype": dtype} if dtype is not None else {}
     model = model_class.from_pretrained(path, local_files_only=True, **kwargs)
+    if not instruct:
+        from doremi_bt.vlm.salient_patches import install_from_config
+
+        install_from_config(model)  # the tower keeps the patches it was trained on
     tokenizer = AutoTokenizer.from_pretrained(path, local_files_only=True)
     processor = AutoImageProcessor.from_pretrained(path, local_files_only=True)
     qformer = (

@@ -2,7 +2,8 @@
 
 The weights in ``doremi_bt/vlm/weights`` were found step by step (docs/vlm.md, *The bundled
 weights*): four scene sets, a vision tower, a 16-px model trained on it in three runs that each
-resume the one before, then three more runs at 8-px patches. Every argument below is the one
+resume the one before, then three more runs at 8-px patches and two whose tower keeps 64 salient
+patches (``doremi_bt.vlm.salient_patches``). Every argument below is the one
 recorded in that run's ``training.json`` and in each scene set's stored config, so this is that
 chain, not the defaults of ``detector train`` (which make its first model only). Each run also
 keeps its recorded thread count: torch's sums come out in another order on another count, which
@@ -42,7 +43,7 @@ from doremi_bt.vlm.dataset import DatasetConfig
 from doremi_bt.vlm.train_config import RUN_ONLY_SETTINGS, TrainConfig
 
 DEFAULT_WORK_DIR = "out/vlm-recipe"
-FINAL_MODEL = "vlm8-anneal"  # the folder that is copied to doremi_bt/vlm/weights to bundle it
+FINAL_MODEL = "k64-anneal"  # the folder that is copied to doremi_bt/vlm/weights to bundle it
 TRAIN_SEED1 = ("train.npz", "train-seed1.npz")
 LOOP_SET = "loop-seed2.npz"  # the set of loop frames alone, whose first frames are checked
 THREE_SETS = ("train.npz", "train-seed1.npz", LOOP_SET)
@@ -73,6 +74,7 @@ class TrainStep:
     resume_from: str | None = None
     vision_from: str | None = None
     patch_px: int | None = None
+    kept_patches: int | None = None
     threads: int = 2  # as recorded; another count gives comparable weights, not the same bits
     minutes: int = 0
 
@@ -102,7 +104,33 @@ STEPS: tuple[SceneSetStep | TrainStep, ...] = (
         "vlm8-resumed", ("train.npz",), 0, 3000, 3e-4, resume_from="blip2-loop", patch_px=8, minutes=21
     ),
     TrainStep("vlm8-more", THREE_SETS, 0, 4000, 3e-4, resume_from="vlm8-resumed", patch_px=8, minutes=33),
-    TrainStep(FINAL_MODEL, THREE_SETS, 0, 4000, 1e-4, resume_from="vlm8-more", patch_px=8, minutes=32),
+    TrainStep("vlm8-anneal", THREE_SETS, 0, 4000, 1e-4, resume_from="vlm8-more", patch_px=8, minutes=32),
+    # The tower reads its class token and 64 salient patches (doremi_bt.vlm.salient_patches): half
+    # the detector's call, every held-out row as good or better (docs/vlm.md, *Salient patches*).
+    TrainStep(
+        "k64",
+        ("train.npz",),
+        0,
+        3000,
+        3e-4,
+        resume_from="vlm8-anneal",
+        patch_px=8,
+        kept_patches=64,
+        threads=1,
+        minutes=20,
+    ),
+    TrainStep(
+        FINAL_MODEL,
+        ("train.npz",),
+        0,
+        3000,
+        1e-4,
+        resume_from="k64",
+        patch_px=8,
+        kept_patches=64,
+        threads=1,
+        minutes=20,
+    ),
 )
 # Settings that may differ between a step and its resumption without changing what it makes (a
 # scene set's shard is its part of the whole).
@@ -143,6 +171,7 @@ def train_config(step: TrainStep, work: Path, scale: float, threads: int | None 
         resume_from=str(work / step.resume_from) if step.resume_from else None,
         vision_from=str(work / step.vision_from) if step.vision_from else None,
         patch_px=step.patch_px,
+        kept_patches=step.kept_patches,
         threads=threads or step.threads,
     )
     if scale >= 1.0:

@@ -156,6 +156,7 @@ def train(
     import torch
 
     from doremi_bt.vlm.evaluate import evaluate_model
+    from doremi_bt.vlm.salient_patches import every_patch
 
     torch.set_num_threads(config.threads)
     out = Path(config.out_dir)
@@ -171,6 +172,8 @@ def train(
         spec = replace(spec, num_query_tokens=config.query_tokens)
     if config.patch_px is not None:
         spec = replace(spec, patch_size_px=config.patch_px)  # its check: the patch divides the image
+    if config.kept_patches is not None:
+        spec = replace(spec, kept_patches=config.kept_patches)
     if spec.image_size_px != scenes.images.shape[1]:
         raise ConfigError(
             f"the scene set's images are {scenes.images.shape[1]} px but the model takes "
@@ -249,10 +252,11 @@ def train(
     if not (config.resume_from or config.vision_from) and (
         not resumed or resume.start("vision", config.vision_steps).done < config.vision_steps
     ):
-        if masked:
-            train_vision(model, processor, scenes, config, log, resume)
-        else:
-            train_vision_on_sentences(model, processor, scenes, config, log)
+        with every_patch(model):  # stage 1's targets are per patch, for every patch of the grid
+            if masked:
+                train_vision(model, processor, scenes, config, log, resume)
+            else:
+                train_vision_on_sentences(model, processor, scenes, config, log)
         save()  # a tower to resume from (--vision-from)
         log(f"vision tower saved to {out}")
 

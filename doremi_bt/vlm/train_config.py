@@ -49,6 +49,9 @@ class TrainConfig:
     # ViT patch size; None: an 8 x 8 grid over the set's images (16 px at 128). Finer patches see
     # more of a tower's lower blocks and cost more vision tokens (docs/vlm.md).
     patch_px: int | None = None
+    # The vision tower reads its class token and this many salient patches; None: every patch.
+    # 64 of the 256 8-px patches cost a third of the call (docs/vlm.md, *Salient patches*).
+    kept_patches: int | None = None
     # Sets without block masks: the Q-Former reads the question too (InstructBLIP's form,
     # ``doremi_bt.vlm.image_features``), so its tokens keep what the asked sentence needs.
     question_conditioned: bool = False
@@ -73,6 +76,14 @@ class TrainConfig:
         if self.patch_px is not None and (not isinstance(self.patch_px, int) or not 2 <= self.patch_px <= 64):
             raise ConfigError(
                 f"patch_px={self.patch_px!r}; accepted: an integer 2..64 dividing the set's image size"
+            )
+        if self.kept_patches is not None and (
+            isinstance(self.kept_patches, bool)
+            or not isinstance(self.kept_patches, int)
+            or self.kept_patches < 1
+        ):  # the tower's grid bounds it too: checked with the model's sizes (SmallBlip2Spec)
+            raise ConfigError(
+                f"kept_patches={self.kept_patches!r}; accepted: an integer >= 1, fewer than the tower patches"
             )
         if not isinstance(self.tower_questions, int) or not 0 <= self.tower_questions <= 16:
             raise ConfigError(f"tower_questions={self.tower_questions!r}; accepted: an integer 0..16")
