@@ -115,7 +115,7 @@ def add_commands(subparsers: Any) -> None:
         type=int,
         default=None,
         help="the vision tower reads its class token and this many salient patches, fewer than the "
-        "grid's (default: every patch)",
+        "grid's (default: every patch, also when resuming a model that kept fewer)",
     )
     train.add_argument(
         "--tower-questions",

@@ -1,6 +1,6 @@
 """The vision tower reads the patches that show something, not the bare table.
 
-A block spans a few 8-px patches of a 16 x 16 grid; the table fills nine tenths of the frame.
+A block spans a few 8-px patches of a 16 x 16 grid; the table fills most of the frame.
 With ``kept_patches=K`` the tower keeps its class token and the K patches whose pixels stand out
 most from their surroundings (each keeps its own position embedding), so its attention and
 layers run on 1 + K tokens instead of 257: the call's cost falls with them (docs/vlm.md, *Salient
@@ -12,7 +12,7 @@ half its distance from the mean colour of its patch's 3 x 3 patch neighbourhood;
 its most outstanding pixel. On 1,200 frames of each seed-43 held-out set (named and unseen
 colours) 64 such patches held every patch with a block pixel; the fixture's uniform inside may be
 dropped, its edges are kept. (A 17-px box around each pixel instead lost 18 block patches of the
-unseen-colour frames and cost 25 times as much.)
+unseen-colour frames and cost far more.)
 """
 
 from __future__ import annotations
