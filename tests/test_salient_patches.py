@@ -102,9 +102,16 @@ def test_a_count_outside_the_grid_is_refused(kept):
         SmallBlip2Spec(patch_size_px=8, kept_patches=kept)
 
 
-def test_instructblip_is_refused():
-    with pytest.raises(ConfigError, match="for BLIP-2's vision tower"):
+def test_instructblip_is_refused_built_and_loaded(tmp_path):
+    with pytest.raises(ConfigError, match="for BLIP-2's vision tower, not InstructBlipVisionEmbeddings"):
         build_small_blip2(SPEC, 0, question_conditioned=True)
+    plain = SmallBlip2Spec(patch_size_px=8, vision_layers=1, qformer_layers=1, text_layers=1)
+    save_small_blip2(*build_small_blip2(plain, 0, question_conditioned=True), tmp_path)
+    config = json.loads((tmp_path / "config.json").read_text())
+    config["vision_config"]["kept_patches"] = 64  # a folder asking for what its tower cannot do
+    (tmp_path / "config.json").write_text(json.dumps(config))
+    with pytest.raises(ConfigError, match="accepted with this model: none"):
+        load_checkpoint(tmp_path)
 
 
 def test_the_detector_answers_alike_traced_and_eager(tmp_path, scenes):

@@ -204,9 +204,7 @@ def build_small_blip2(
     )
     model = model_class(config)
     reinitialise(model, torch.Generator().manual_seed(seed))
-    if spec.kept_patches is not None:
-        if question_conditioned:
-            raise ConfigError("kept_patches is for BLIP-2's vision tower; accepted with InstructBLIP: none")
+    if spec.kept_patches is not None:  # refused for InstructBLIP's tower, which it cannot wrap
         from doremi_bt.vlm.salient_patches import keep_salient_patches
 
         keep_salient_patches(model, spec.kept_patches)
@@ -287,10 +285,9 @@ def load_checkpoint(folder: str | Path, dtype: Any = None) -> tuple[Any, Any, An
     model_class: Any = InstructBlipForConditionalGeneration if instruct else Blip2ForConditionalGeneration
     kwargs = {"dtype": dtype} if dtype is not None else {}
     model = model_class.from_pretrained(path, local_files_only=True, **kwargs)
-    if not instruct:
-        from doremi_bt.vlm.salient_patches import install_from_config
+    from doremi_bt.vlm.salient_patches import install_from_config
 
-        install_from_config(model)  # the tower keeps the patches it was trained on
+    install_from_config(model)  # the tower keeps the patches it was trained on
     tokenizer = AutoTokenizer.from_pretrained(path, local_files_only=True)
     processor = AutoImageProcessor.from_pretrained(path, local_files_only=True)
     qformer = (

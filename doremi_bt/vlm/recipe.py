@@ -79,6 +79,22 @@ class TrainStep:
     minutes: int = 0
 
 
+def _kept_64(out: str, joint_lr: float, resume_from: str) -> TrainStep:
+    """One of the last two runs, as recorded: 3,000 joint steps on one thread, 64 salient patches."""
+    return TrainStep(
+        out,
+        ("train.npz",),
+        0,
+        3000,
+        joint_lr,
+        resume_from=resume_from,
+        patch_px=8,
+        kept_patches=64,
+        threads=1,
+        minutes=20,
+    )
+
+
 STEPS: tuple[SceneSetStep | TrainStep, ...] = (
     SceneSetStep("train.npz", 26000, 18000, seed=0, minutes=8),
     SceneSetStep(
@@ -107,30 +123,8 @@ STEPS: tuple[SceneSetStep | TrainStep, ...] = (
     TrainStep("vlm8-anneal", THREE_SETS, 0, 4000, 1e-4, resume_from="vlm8-more", patch_px=8, minutes=32),
     # The tower reads its class token and 64 salient patches (doremi_bt.vlm.salient_patches): half
     # the detector's call, every held-out row as good or better (docs/vlm.md, *Salient patches*).
-    TrainStep(
-        "k64",
-        ("train.npz",),
-        0,
-        3000,
-        3e-4,
-        resume_from="vlm8-anneal",
-        patch_px=8,
-        kept_patches=64,
-        threads=1,
-        minutes=20,
-    ),
-    TrainStep(
-        FINAL_MODEL,
-        ("train.npz",),
-        0,
-        3000,
-        1e-4,
-        resume_from="k64",
-        patch_px=8,
-        kept_patches=64,
-        threads=1,
-        minutes=20,
-    ),
+    _kept_64("k64", 3e-4, resume_from="vlm8-anneal"),
+    _kept_64(FINAL_MODEL, 1e-4, resume_from="k64"),
 )
 # Settings that may differ between a step and its resumption without changing what it makes (a
 # scene set's shard is its part of the whole).

@@ -71,21 +71,21 @@ class SalientPatchEmbeddings(Blip2VisionEmbeddings):  # type: ignore[misc]
         return tokens.gather(1, index.unsqueeze(-1).expand(-1, -1, tokens.shape[-1]))
 
 
-def check_kept_patches(kept: Any, patches: int) -> int:
+def check_kept_patches(kept: Any, patches: int) -> None:
     if isinstance(kept, bool) or not isinstance(kept, int) or not 1 <= kept < patches:
         raise ConfigError(
             f"kept_patches={kept!r}; accepted: an integer 1..{patches - 1}, fewer than the tower's "
             f"{patches} patches (or none, to keep them all)"
         )
-    return kept
 
 
 def keep_salient_patches(model: Any, kept: int) -> Any:
     """``model`` (a BLIP-2) with its vision tower keeping ``kept`` patches, recorded in its config."""
     vision = model.vision_model
-    if not isinstance(vision.embeddings, Blip2VisionEmbeddings):
+    if not isinstance(vision.embeddings, Blip2VisionEmbeddings):  # InstructBLIP's tower, say
         raise ConfigError(
-            f"kept_patches is for BLIP-2's vision tower; this model's is {type(vision.embeddings).__name__}"
+            f"kept_patches is for BLIP-2's vision tower, not {type(vision.embeddings).__name__}; "
+            "accepted with this model: none (every patch)"
         )
     config = model.config.vision_config
     check_kept_patches(kept, (config.image_size // config.patch_size) ** 2)
@@ -124,5 +124,5 @@ def every_patch(model: Any) -> Iterator[None]:
 
 def install_from_config(model: Any) -> Any:
     """A loaded model's tower keeps what its config says (the recorded choice, none by default)."""
-    kept = getattr(getattr(model.config, "vision_config", None), CONFIG_KEY, None)
+    kept = getattr(model.config.vision_config, CONFIG_KEY, None)  # as written, for the check to word
     return model if kept is None else keep_salient_patches(model, kept)
