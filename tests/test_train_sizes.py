@@ -6,6 +6,7 @@ resized; the position grid interpolated)."""
 from __future__ import annotations
 
 import os
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -19,7 +20,7 @@ from doremi_bt.plan import Constraint  # noqa: E402
 from doremi_bt.vlm.dataset import DatasetConfig, generate_scenes  # noqa: E402
 from doremi_bt.vlm.detector import Blip2Detector  # noqa: E402
 from doremi_bt.vlm.model import SmallBlip2Spec  # noqa: E402
-from doremi_bt.vlm.patch_resize import resize_patch_kernel, resize_positions  # noqa: E402
+from doremi_bt.vlm.patch_resize import fit_patch_size, resize_patch_kernel, resize_positions  # noqa: E402
 from doremi_bt.vlm.train import train  # noqa: E402
 from doremi_bt.vlm.train_config import TrainConfig, tiny_config  # noqa: E402
 from tests.test_vlm_detector import TINY  # noqa: E402
@@ -38,7 +39,7 @@ def test_patch_px_sets_the_grid_and_a_resume_of_another_size_resizes_the_tower(t
     )
     lines: list[str] = []
     back = Blip2Detector(train(coarse, spec=TINY, echo=lines.append))
-    assert any("resized to 16 px" in line for line in lines)
+    assert any("resized to 16-px patches on 32-px images" in line for line in lines)
     assert back.model.config.vision_config.patch_size == 16
     assert back.model.vision_model.embeddings.position_embedding.shape == (1, 1 + 2 * 2, TINY.vision_hidden)
     assert len(back.detect(frame, (Constraint("the red block is on the table"),))) == 1
@@ -55,7 +56,7 @@ def test_patch_px_sets_the_grid_and_a_resume_of_another_size_resizes_the_tower(t
         Blip2Detector(train(tower_only, spec=TINY, echo=lines.append)).model.config.vision_config.patch_size
         == 8
     )
-    assert any("vision tower from" in line and "resized to 8 px" in line for line in lines)
+    assert any("vision tower from" in line and "resized to 8-px patches" in line for line in lines)
     fewer_tokens = tiny_config(
         TrainConfig(
             train_set=str(scenes),
@@ -73,6 +74,43 @@ def test_patch_px_sets_the_grid_and_a_resume_of_another_size_resizes_the_tower(t
             TINY,
             None,
         )
+
+
+def test_a_resume_onto_larger_images_at_the_same_patch_size_interpolates_the_positions(
+    tmp_path: Path,
+) -> None:
+    small = generate_scenes(DatasetConfig(scenes=6, image_size_px=32, seed=2)).save(tmp_path / "s.npz")
+    large = generate_scenes(DatasetConfig(scenes=6, image_size_px=64, seed=3)).save(tmp_path / "l.npz")
+    config = tiny_config(TrainConfig(train_set=str(small), out_dir=str(tmp_path / "small"), patch_px=8))
+    folder = train(config, spec=TINY, echo=None)
+    lines: list[str] = []
+    larger = tiny_config(
+        TrainConfig(
+            train_set=str(large),
+            out_dir=str(tmp_path / "large"),
+            resume_from=str(folder),
+            patch_px=8,
+        )
+    )
+    back = Blip2Detector(train(larger, spec=replace(TINY, image_size_px=64), echo=lines.append))
+    assert any("resized to 8-px patches on 64-px images" in line for line in lines)
+    embeddings = back.model.vision_model.embeddings
+    assert embeddings.position_embedding.shape == (1, 1 + 8 * 8, TINY.vision_hidden)
+    frame = generate_scenes(DatasetConfig(scenes=1, image_size_px=64, seed=9)).images[0]
+    assert len(back.detect(frame, (Constraint("the red block is on the table"),))) == 1
+
+
+def test_fitting_another_grid_at_the_same_patch_size_keeps_the_kernel() -> None:
+    kernel, positions = torch.randn(4, 3, 8, 8), torch.randn(1, 1 + 2 * 2, 4)
+    weights = {"embeddings.patch_embedding.weight": kernel, "embeddings.position_embedding": positions}
+    target = {
+        "embeddings.patch_embedding.weight": kernel,
+        "embeddings.position_embedding": torch.zeros(1, 17, 4),
+    }
+    assert fit_patch_size(weights, target, "")
+    assert weights["embeddings.patch_embedding.weight"] is kernel
+    assert weights["embeddings.position_embedding"].shape == (1, 17, 4)
+    assert not fit_patch_size(weights, target, "")  # already this shape: nothing to do
 
 
 def test_bad_patch_px_names_what_is_accepted() -> None:

@@ -1,12 +1,14 @@
-"""Carry a trained vision tower over to another ViT patch size (``detector train --patch-px``
-with ``--resume-from`` or ``--vision-from`` a folder of another size).
+"""Carry a trained vision tower over to another ViT patch size or image size (``detector train
+--patch-px`` or a set of another image size, with ``--resume-from`` or ``--vision-from`` a folder
+of another size).
 
 Only two tensors depend on the patch size: the patch embedding's kernel and the position
 embeddings. The kernel is mapped so that a new patch embeds as the old kernel embeds that patch
 resized to the old size, ``<resize(x), w_old> = <x, R^T w_old>`` (exact for every patch ``x``;
 FlexiViT's resize, the direction that needs no pseudo-inverse). At 8 px from 16 px the tower
 starts as the old one looking at the image upsampled 2x; the position grid is interpolated the
-same way. Training then adapts it (docs/vlm.md).
+same way. At the same patch size on larger images only the position grid is interpolated: the
+tower starts as the old one looking at the image upsampled. Training then adapts it (docs/vlm.md).
 """
 
 from __future__ import annotations
@@ -56,12 +58,15 @@ def fit_patch_size(weights: dict[str, Any], target: dict[str, Any], prefix: str)
     above) to the shapes of ``target`` (a model's state dict, same keys); returns whether any was
     resized. Anything else of another shape is left for the loader to refuse."""
     kernel_key, positions_key = prefix + PATCH_KERNEL, prefix + POSITIONS
-    if kernel_key not in weights or kernel_key not in target:
+    if any(key not in weights or key not in target for key in (kernel_key, positions_key)):
         return False
+    resized = False
     new_px = target[kernel_key].shape[-1]
-    if weights[kernel_key].shape[-1] == new_px:
-        return False
-    weights[kernel_key] = resize_patch_kernel(weights[kernel_key], new_px)
-    new_grid = round((target[positions_key].shape[1] - 1) ** 0.5)
-    weights[positions_key] = resize_positions(weights[positions_key], new_grid)
-    return True
+    if weights[kernel_key].shape[-1] != new_px:
+        weights[kernel_key] = resize_patch_kernel(weights[kernel_key], new_px)
+        resized = True
+    if weights[positions_key].shape != target[positions_key].shape:  # another grid: patch or image size
+        new_grid = round((target[positions_key].shape[1] - 1) ** 0.5)
+        weights[positions_key] = resize_positions(weights[positions_key], new_grid)
+        resized = True
+    return resized

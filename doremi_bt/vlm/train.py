@@ -90,7 +90,7 @@ def _load_weights(model: Any, folder: str, prefix: str) -> str:
         detail = str(error).strip().splitlines()[-1].strip()
         raise ConfigError(
             f"{folder!r} does not fit this model ({detail}); accepted: a folder trained with the same "
-            "--query-tokens on images of the same size (the patch size may differ: the tower is resized)"
+            "--query-tokens (the patch and image sizes may differ: the tower is resized)"
         ) from None
     missing = [k for k in result.missing_keys if not k.endswith("lm_head.weight")]  # tied to the embeddings
     if missing or result.unexpected_keys:
@@ -101,7 +101,8 @@ def _load_weights(model: Any, folder: str, prefix: str) -> str:
     if not prefix:
         model.tie_weights()
     return (
-        f"; its patch kernel and positions resized to {model.config.vision_config.patch_size} px"
+        f"; its tower resized to {model.config.vision_config.patch_size}-px patches on "
+        f"{model.config.vision_config.image_size}-px images"
         if resized
         else ""
     )
