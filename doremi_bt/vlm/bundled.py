@@ -27,6 +27,7 @@ from doremi_bt.vlm.detector import (
     default_views,
     knows_the_task,
     load_detector,
+    reads_the_cameras_frames,
 )
 from doremi_bt.vlm.model import quantize_linear_layers
 
@@ -112,5 +113,7 @@ def make_bundled_detector(argument: str, *, task: Any = None, world: Any = None,
             "accepted: finetuned=0, or no finetuned option"
         )
     if finetuned is not False and has_adapter:
-        return ThresholdedDetector(knows_the_task(_with_adapter(folder, options, name), task))
-    return ThresholdedDetector(knows_the_task(load_detector(folder, options), task))
+        detector = knows_the_task(_with_adapter(folder, options, name), task)
+    else:
+        detector = knows_the_task(load_detector(folder, options), task)
+    return ThresholdedDetector(reads_the_cameras_frames(detector, world))

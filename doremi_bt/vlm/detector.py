@@ -445,7 +445,23 @@ def make_blip2_detector(argument: str, *, task: Any = None, world: Any = None, r
             "--detector blip2 needs a checkpoint folder: --detector blip2:DIR[,device=cuda,dtype=float16,"
             "threshold=0.5]"
         )
-    return ThresholdedDetector(knows_the_task(load_detector(folder, options), task))
+    return ThresholdedDetector(
+        reads_the_cameras_frames(knows_the_task(load_detector(folder, options), task), world)
+    )
+
+
+def reads_the_cameras_frames(detector: Any, world: Any) -> Any:
+    """Refuse, before the episode, a simulated camera that renders another size than the model
+    reads: its processor would resize every frame, and a model trained on larger frames would lose
+    the detail it was taught on (docs/vlm.md). A world without a camera size is not checked."""
+    rendered = getattr(getattr(world, "config", None), "camera_size_px", None)
+    reads = int(detector.model.config.vision_config.image_size)
+    if isinstance(rendered, int) and rendered != reads:
+        raise ConfigError(
+            f"the detector's model reads {reads}-px frames but the camera renders {rendered} px; "
+            f"accepted: a camera of the model's size (--camera-size-px {reads})"
+        )
+    return detector
 
 
 def knows_the_task(detector: Any, task: Any) -> Any:
