@@ -459,7 +459,7 @@ def reads_the_cameras_frames(detector: Any, world: Any) -> Any:
     if isinstance(rendered, int) and rendered != reads:
         raise ConfigError(
             f"the detector's model reads {reads}-px frames but the camera renders {rendered} px; "
-            f"accepted: a camera of the model's size (--camera-size-px {reads})"
+            f"accepted: a camera of the model's size ('run' and the loop benches: --camera-size-px {reads})"
         )
     return detector
 
