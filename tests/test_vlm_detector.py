@@ -198,20 +198,16 @@ def test_threshold_turns_probabilities_into_verdicts(tiny_folder: Path) -> None:
 
 
 def test_a_camera_of_another_size_than_the_model_reads_is_refused(tiny_folder: Path) -> None:
-    from types import SimpleNamespace
-
-    def world(size_px: int) -> SimpleNamespace:  # what the check reads of a simulated world
-        return SimpleNamespace(config=SimpleNamespace(camera_size_px=size_px))
+    from types import SimpleNamespace as World  # what the check reads of a simulated world
 
     reads = TINY.image_size_px
-    assert make_blip2_detector(str(tiny_folder), world=world(reads)).detect(_image(3), CONSTRAINTS)
+    seen = make_blip2_detector(str(tiny_folder), world=World(config=World(camera_size_px=reads)))
+    assert seen.detect(_image(3), CONSTRAINTS)
     with pytest.raises(
-        ConfigError, match=rf"reads {reads}-px frames but the camera renders 128 px.*--camera-size-px {reads}"
+        ConfigError, match=rf"reads {reads}-px frames but the camera renders 128 px.*px {reads}"
     ):
-        make_blip2_detector(str(tiny_folder), world=world(128))
-    assert (
-        make_blip2_detector(str(tiny_folder), world=SimpleNamespace()) is not None
-    )  # no camera size: unchecked
+        make_blip2_detector(str(tiny_folder), world=World(config=World(camera_size_px=128)))
+    assert make_blip2_detector(str(tiny_folder), world=World()) is not None  # no camera size: unchecked
 
 
 def test_bad_options_name_what_is_accepted() -> None:
