@@ -20,7 +20,9 @@ def test_the_train_command_defaults_are_the_train_configs() -> None:
     args = vars(parser.parse_args(["detector", "train"]))
     recipe = TrainConfig(train_set="a.npz", out_dir="m")
     shared = [name for name in args if hasattr(recipe, name) and name not in ("train_set", "heldout_set")]
-    assert {"vision_steps", "language_steps", "joint_steps", "batch_images", "joint_lr"} <= set(shared)
+    assert {"vision_steps", "language_steps", "joint_steps", "batch_images", "joint_lr", "shift_px"} <= set(
+        shared
+    )
     for name in shared:
         assert args[name] == getattr(recipe, name), name
     assert recipe.vision_steps == 9000 and recipe.threads == 2  # the grounding recipe (docs/vlm.md)
@@ -28,7 +30,12 @@ def test_the_train_command_defaults_are_the_train_configs() -> None:
 
 @pytest.mark.parametrize(
     ("field", "value", "accepted"),
-    [("vision_steps", -1, "integer >= 0"), ("language_lr", -1e-3, "number > 0"), ("joint_lr", 0.0, "> 0")],
+    [
+        ("vision_steps", -1, "integer >= 0"),
+        ("language_lr", -1e-3, "number > 0"),
+        ("joint_lr", 0.0, "> 0"),
+        ("shift_px", 9, "integer 0..8"),
+    ],
 )
 def test_bad_train_config_values_name_what_is_accepted(field: str, value: float, accepted: str) -> None:
     from doremi_bt.vlm.train_config import TrainConfig

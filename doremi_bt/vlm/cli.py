@@ -118,6 +118,12 @@ def add_commands(subparsers: Any) -> None:
         "grid's (default: every patch, also when resuming a model that kept fewer)",
     )
     train.add_argument(
+        "--shift-px",
+        type=int,
+        default=TRAIN_DEFAULTS["shift_px"],
+        help="image augmentation: random shifts up to this many pixels, 0..8 (default %(default)s)",
+    )
+    train.add_argument(
         "--tower-questions",
         type=int,
         default=TRAIN_DEFAULTS["tower_questions"],
@@ -252,6 +258,7 @@ def _train(args: argparse.Namespace) -> int:
         query_tokens=args.query_tokens,
         patch_px=args.patch_px,
         kept_patches=args.kept_patches,
+        shift_px=args.shift_px,
         question_conditioned=args.question_conditioned,
         tower_questions=args.tower_questions,
     )
