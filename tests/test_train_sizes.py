@@ -1,7 +1,7 @@
 """`detector train --patch-px`: the ViT's patch size is the user's to pick (an 8 x 8 grid over any
 image size by default), the per-patch targets follow its grid, and a folder of another patch size
 resumes with its tower resized (the patch kernel embeds a patch as the old kernel embeds it
-resized; the position grid interpolated)."""
+resized; the position grid interpolated; at the same patch size on larger images, the grid alone)."""
 
 from __future__ import annotations
 
@@ -43,6 +43,19 @@ def test_patch_px_sets_the_grid_and_a_resume_of_another_size_resizes_the_tower(t
     assert back.model.config.vision_config.patch_size == 16
     assert back.model.vision_model.embeddings.position_embedding.shape == (1, 1 + 2 * 2, TINY.vision_hidden)
     assert len(back.detect(frame, (Constraint("the red block is on the table"),))) == 1
+    # larger images at the same patch size: the position grid is interpolated (4 x 4 -> 8 x 8)
+    large = generate_scenes(DatasetConfig(scenes=6, image_size_px=64, seed=3)).save(tmp_path / "l.npz")
+    larger = tiny_config(
+        TrainConfig(
+            train_set=str(large), out_dir=str(tmp_path / "large"), resume_from=str(folder), patch_px=8
+        )
+    )
+    lines.clear()
+    wide = Blip2Detector(train(larger, spec=replace(TINY, image_size_px=64), echo=lines.append))
+    assert any("resized to 8-px patches on 64-px images" in line for line in lines)
+    assert wide.model.vision_model.embeddings.position_embedding.shape == (1, 1 + 8 * 8, TINY.vision_hidden)
+    wide_frame = generate_scenes(DatasetConfig(scenes=1, image_size_px=64, seed=9)).images[0]
+    assert len(wide.detect(wide_frame, (Constraint("the red block is on the table"),))) == 1
     tower_only = tiny_config(
         TrainConfig(
             train_set=str(scenes),
@@ -74,30 +87,6 @@ def test_patch_px_sets_the_grid_and_a_resume_of_another_size_resizes_the_tower(t
             TINY,
             None,
         )
-
-
-def test_a_resume_onto_larger_images_at_the_same_patch_size_interpolates_the_positions(
-    tmp_path: Path,
-) -> None:
-    small = generate_scenes(DatasetConfig(scenes=6, image_size_px=32, seed=2)).save(tmp_path / "s.npz")
-    large = generate_scenes(DatasetConfig(scenes=6, image_size_px=64, seed=3)).save(tmp_path / "l.npz")
-    config = tiny_config(TrainConfig(train_set=str(small), out_dir=str(tmp_path / "small"), patch_px=8))
-    folder = train(config, spec=TINY, echo=None)
-    lines: list[str] = []
-    larger = tiny_config(
-        TrainConfig(
-            train_set=str(large),
-            out_dir=str(tmp_path / "large"),
-            resume_from=str(folder),
-            patch_px=8,
-        )
-    )
-    back = Blip2Detector(train(larger, spec=replace(TINY, image_size_px=64), echo=lines.append))
-    assert any("resized to 8-px patches on 64-px images" in line for line in lines)
-    embeddings = back.model.vision_model.embeddings
-    assert embeddings.position_embedding.shape == (1, 1 + 8 * 8, TINY.vision_hidden)
-    frame = generate_scenes(DatasetConfig(scenes=1, image_size_px=64, seed=9)).images[0]
-    assert len(back.detect(frame, (Constraint("the red block is on the table"),))) == 1
 
 
 def test_fitting_another_grid_at_the_same_patch_size_keeps_the_kernel() -> None:
